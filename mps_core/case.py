@@ -164,6 +164,10 @@ def validate(config: dict) -> dict:
     _schema_errors(config)
     out = _apply_defaults(config, schema(), schema())
     out.setdefault("name", "case")
+    par = config.get("parallel") or {}
+    if par.get("cost") and out["parallel"]["load"] != "kinds":
+        raise CaseConfigError("parallel.cost", "a cost per kind is read only with "
+                              "parallel.load: kinds (the default 'pairs' measures the load)")
     return out
 
 
@@ -544,7 +548,7 @@ def build(config: dict) -> Case:
 def make_simulation(case: Case, comm=None):
     """The :class:`mps_core.simulation.Simulation` of ``case``, or on a communicator of
     more than one rank the :class:`mps_core.parallel.driver.ParallelSimulation` with the
-    ``parallel`` section (partition, balance threshold, cost per kind); a refusal of the
+    ``parallel`` section (partition, balance threshold, load model); a refusal of the
     parameters (a fixed dt above the stable limit, a bad LS-MPS order, a scheme that does
     not run distributed) or an initial state that fails the checks is a CaseConfigError."""
     from mps_core.simulation import InstabilityError, Simulation
@@ -554,14 +558,16 @@ def make_simulation(case: Case, comm=None):
             from mps_core.parallel.driver import ParallelSimulation, kind_cost
 
             par = case.config.get("parallel", {})
-            weights = par.get("cost", {})
+            if par.get("load", "pairs") == "kinds":
+                weights = par.get("cost", {})
+                cost = kind_cost(weights) if any(w != 1 for w in weights.values()) else None
+            else:
+                cost = "pairs"
             try:
                 return ParallelSimulation(
                     case.particles, case.params, comm=comm,
                     method=par.get("partition", "rcb"),
-                    threshold=par.get("balance_threshold", 0.05),
-                    cost=kind_cost(weights) if any(w != 1 for w in weights.values())
-                    else None)
+                    threshold=par.get("balance_threshold", 0.05), cost=cost)
             except NotImplementedError as exc:
                 key = "mps.laplacian" if case.params.scheme == "simps" else "mps.scheme"
                 raise CaseConfigError(key, str(exc)) from exc

@@ -211,11 +211,19 @@ properties:
       balance_threshold: {type: number, minimum: 0, default: 0.05,
                           description: "repartition at a list rebuild when the most loaded
                             rank exceeds the mean load by this fraction"}
+      load:
+        type: string
+        enum: [pairs, kinds]
+        default: pairs
+        description: "load model the partition balances: pairs (each particle's pair work in
+          the last neighbour list, by kind) or kinds (parallel.cost per particle kind; all 1:
+          particle counts)"
       cost:
         type: object
         additionalProperties: false
         default: {}
-        description: "load of one particle by kind (integers; the partition balances the sum)"
+        description: "load of one particle by kind (integers; the partition balances the sum);
+          read with load: kinds"
         properties:
           fluid: {type: integer, minimum: 0, default: 1, description: "load of a fluid particle"}
           wall: {type: integer, minimum: 0, default: 1, description: "load of a wall particle"}

@@ -169,8 +169,8 @@ def _slab_gap(v, lo, side, c):
 
 
 @njit(**FAST)
-def _scan_direct(x, bucket, counter, shape, lo, side, radius2, trim, keys, start, index,
-                 fill, dims):
+def _scan_direct(x, bucket, counter, shape, lo, side, radius2, trim, keys, rows, start,
+                 index, fill, dims):
     """Count (fill=False) or write (fill=True) neighbours of bucket-sorted particles.
 
     Buckets are numbered x-fastest, so the three buckets bx-1..bx+1 of a (y, z) row hold
@@ -180,7 +180,8 @@ def _scan_direct(x, bucket, counter, shape, lo, side, radius2, trim, keys, start
     key) a run is cut by binary search to the slabs that meet |x_j - x_i| <= h, the half
     chord of the search sphere over the row's (y, z) slab, h² = R² - gap_y² - gap_z²:
     about half the candidates go. The count is branch-free; the fill writes every candidate into a
-    per-block scratch buffer and advances only past the hits, then copies them out."""
+    per-block scratch buffer and advances only past the hits, then copies them out.
+    ``rows`` (empty: every row) masks the rows to list; the others stay empty."""
     d = len(dims)
     n = x.shape[0]
     rz = 1 if d == 3 else 0
@@ -188,6 +189,8 @@ def _scan_direct(x, bucket, counter, shape, lo, side, radius2, trim, keys, start
     for blk in prange(nblocks):
         scratch = np.empty(_SCRATCH if fill else 0, dtype=np.int32)
         for i in range(blk * _BLOCK, min(n, (blk + 1) * _BLOCK)):
+            if rows.size and not rows[i]:
+                continue  # start[i + 1] stays 0
             bx, by, bz = _decompose(bucket[i], shape)
             lo_x = max(bx - 1, 0)
             hi_x = min(bx + 1, shape[0] - 1)
@@ -261,11 +264,13 @@ def bucket_order(x: np.ndarray, bucket: np.ndarray, grid: BucketGrid):
 
 
 @njit(**PARALLEL)
-def _scan_indirect(x, bucket, first, nxt, shape, radius2, start, index, fill):
+def _scan_indirect(x, bucket, first, nxt, shape, radius2, rows, start, index, fill):
     """As :func:`_scan_direct`, walking the linked list of each bucket."""
     n, d = x.shape
     rz = 1 if d == 3 else 0
     for i in prange(n):
+        if rows.size and not rows[i]:
+            continue  # start[i + 1] stays 0
         bx, by, bz = _decompose(bucket[i], shape)
         m = start[i] if fill else 0
         for oz in range(-rz, rz + 1):
@@ -314,13 +319,16 @@ class NeighbourList:
 
 def build_direct(x: np.ndarray, grid: BucketGrid, radius: float,
                  bucket: np.ndarray, counter: np.ndarray, trim: bool = False,
-                 reuse: NeighbourList | None = None) -> NeighbourList:
+                 reuse: NeighbourList | None = None,
+                 rows: np.ndarray | None = None) -> NeighbourList:
     """Neighbour list of bucket-sorted particles (``counter`` from :func:`counting_sort`;
     ``trim=True`` when the particles are also sorted by x within each bucket, as
     :func:`bucket_order` sorts them: the same list, from fewer candidates). ``reuse``: a
     list no longer needed whose arrays are written over when large enough (no fresh pages
-    to fault in, no freed block left in the heap)."""
+    to fault in, no freed block left in the heap). ``rows`` (boolean, optional): list only
+    these rows, the others are empty (a rank's owned rows among its ghosts)."""
     n = x.shape[0]
+    rows = _row_mask(rows, n)
     if reuse is not None and reuse.start.size == n + 1:
         start = reuse.start
         start[:] = 0
@@ -335,7 +343,8 @@ def build_direct(x: np.ndarray, grid: BucketGrid, radius: float,
     keys = np.empty(n if trim else 0, dtype=np.int32)
     if trim:  # the order key of every particle, once (the searches read it)
         x_keys(x, float(grid.lo[0]), float(grid.side), int(grid.shape[0]), keys)
-    args = (x, bucket, counter, grid.shape, lo, float(grid.side), radius * radius, trim, keys)
+    args = (x, bucket, counter, grid.shape, lo, float(grid.side), radius * radius, trim, keys,
+            rows)
     _scan_direct(*args, start, dummy, False, d)
     np.cumsum(start, out=start)
     total = int(start[-1])
@@ -348,17 +357,31 @@ def build_direct(x: np.ndarray, grid: BucketGrid, radius: float,
     return NeighbourList(start=start, index=index, radius=radius, storage=storage)
 
 
+def _row_mask(rows: np.ndarray | None, n: int) -> np.ndarray:
+    """The rows argument of the scans: empty (every row) or a boolean mask of n rows."""
+    if rows is None:
+        return np.zeros(0, dtype=np.bool_)
+    rows = np.ascontiguousarray(rows, dtype=np.bool_)
+    if rows.shape != (n,):
+        raise ValueError(f"rows mask of shape {rows.shape} for {n} particles")
+    return rows
+
+
 def build_indirect(x: np.ndarray, grid: BucketGrid, radius: float,
-                   bucket: np.ndarray) -> NeighbourList:
-    """Neighbour list through the per-bucket linked list (particles stay in place)."""
+                   bucket: np.ndarray, rows: np.ndarray | None = None) -> NeighbourList:
+    """Neighbour list through the per-bucket linked list (particles stay in place);
+    ``rows`` as in :func:`build_direct`."""
     n = x.shape[0]
+    rows = _row_mask(rows, n)
     first, nxt = linked_list(bucket, grid.count)
     start = np.zeros(n + 1, dtype=np.int64)
     dummy = np.zeros(0, dtype=np.int32)
-    _scan_indirect(x, bucket, first, nxt, grid.shape, radius * radius, start, dummy, False)
+    _scan_indirect(x, bucket, first, nxt, grid.shape, radius * radius, rows, start, dummy,
+                   False)
     np.cumsum(start, out=start)
     index = np.empty(int(start[-1]), dtype=np.int32)
-    _scan_indirect(x, bucket, first, nxt, grid.shape, radius * radius, start, index, True)
+    _scan_indirect(x, bucket, first, nxt, grid.shape, radius * radius, rows, start, index,
+                   True)
     return NeighbourList(start=start, index=index, radius=radius)
 
 

@@ -79,15 +79,60 @@ def share_of(particles: Particles, rank: int, size: int) -> Particles:
     return rows_of(particles, slice(rank * n // size, (rank + 1) * n // size))
 
 
-def owned_rows_list(start: np.ndarray, index: np.ndarray,
-                    owned: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The CSR list with the rows of non-owned (ghost) particles emptied; owned rows keep
-    their neighbours, ghosts among them, in order."""
-    counts = np.diff(start)
-    keep = np.repeat(owned, counts)
-    new_start = np.zeros_like(start)
-    np.cumsum(np.where(owned, counts, 0), out=new_start[1:])
-    return new_start, np.ascontiguousarray(index[keep])
+#: cost of one list entry in the pair passes of a step, by kind id (FLUID, WALL, DUMMY,
+#: RIGID, BUFFER), in ns of this machine's single core (3D dam break, re = 2.1 l0, 65k
+#: particles, benchmarks/mps_scaling.py's case): a fluid row is read by the viscosity
+#: (4.5), collision (3.6), number density (4) and pressure gradient (5) passes, a wall row by
+#: the number density, a dummy row by the search for its wall particle at each build
+ENTRY_PASSES = np.array([18, 4, 2, 4, 4], dtype=np.int64)
+#: cost of one list entry in a build (count and fill scans of ~6.5 candidates per entry
+#: each, untrimmed), ns
+ENTRY_BUILD = 22
+#: per-particle work outside the pair loops (sorts, permutations, O(n) updates, checks), ns
+ROW_BASE = 40
+#: row length assumed before any list exists (the first partition): 3D, re = 2.1 l0
+ROW_GUESS = 40
+
+
+class PairLoad:
+    """Load model of the partition: particle i costs ``row_i (ENTRY_PASSES[kind_i] + f
+    ENTRY_BUILD) + ROW_BASE`` (integer ns), its work in a step, from its row length in the
+    neighbour list of the last build; f is the share of steps that rebuild the list (1 for
+    ``rebuild = "step"``). :meth:`record` takes the owned rows in their order, which the
+    next rebuild's particles keep; before the first list every row has ``ROW_GUESS``
+    entries. A fluid particle inside the water costs about twice a dummy at the edge of
+    the tank, so balancing counts alone leaves the rank with the water doing most of the
+    work (the seed balanced the work, to about 5 %)."""
+
+    def __init__(self) -> None:
+        self.load: np.ndarray | None = None
+
+    def record(self, kind: np.ndarray, start: np.ndarray, owned: np.ndarray,
+               build_share: float = 1.0) -> None:
+        """Loads of the owned rows from the list just built (CSR ``start``)."""
+        rows = np.diff(start)[owned]
+        per_entry = ENTRY_PASSES[kind[owned].astype(np.int64)] + \
+            int(round(min(max(build_share, 0.0), 1.0) * ENTRY_BUILD))
+        self.load = rows * per_entry + ROW_BASE
+
+    def __call__(self, particles: Particles) -> np.ndarray:
+        if self.load is not None and self.load.size == particles.size:
+            return self.load
+        return ROW_GUESS * (ENTRY_PASSES[particles.kind.astype(np.int64)] + ENTRY_BUILD) + \
+            ROW_BASE
+
+
+def load_model(cost: str | Callable | None) -> Callable[[Particles], np.ndarray] | None:
+    """The partition's load model from the ``cost`` argument of :class:`ParallelSimulation`:
+    ``"pairs"`` -> a fresh :class:`PairLoad`, ``"particles"`` or None -> None (counts), a
+    callable as it is."""
+    if cost is None or callable(cost):
+        return cost
+    if cost == "pairs":
+        return PairLoad()
+    if cost == "particles":
+        return None
+    raise ValueError(f"unknown load model {cost!r} (pairs, particles or a callable)")
 
 
 def kind_cost(weights: dict[str, int]) -> Callable[[Particles], np.ndarray]:
@@ -116,8 +161,10 @@ class ParallelSimulation:
     built on every rank; each keeps a share until the first rebuild distributes them) or
     this rank's part of it (``replicated=False``). ``method`` (``"rcb"``, ``"sfc"``,
     ``"metis"``) and ``threshold`` (imbalance ``max/mean - 1`` that triggers a
-    repartition) set the load balancing; ``cost`` maps the particles to an integer load per
-    particle (default 1, see :func:`kind_cost`). SI-MPS runs as
+    repartition) set the load balancing; ``cost`` is the load model: ``"pairs"`` (default,
+    the pair work of each particle in the last list, :class:`PairLoad`), ``"particles"``
+    (or None: particle counts), or a callable mapping the particles to an integer load per
+    particle (e.g. :func:`kind_cost`). SI-MPS runs as
     :class:`~mps_core.parallel.ppe.DistributedSIMPS` (the PPE solved over the ranks).
 
     The interface is that of :class:`~mps_core.simulation.Simulation` (``step``, ``run``,
@@ -128,7 +175,7 @@ class ParallelSimulation:
 
     def __init__(self, particles: Particles, params, scheme: str | Scheme | None = None,
                  comm=None, *, method: str = "rcb", threshold: float = 0.05,
-                 cost: Callable[[Particles], np.ndarray] | None = None,
+                 cost: str | Callable[[Particles], np.ndarray] | None = "pairs",
                  replicated: bool = True) -> None:
         if particles.dim != params.dim:
             raise ValueError(f"particles are {particles.dim}D, params.dim is {params.dim}")
@@ -148,7 +195,8 @@ class ParallelSimulation:
         self.threads = jit.set_threads(params.threads or self._threads_per_rank())
         self.scheme.exchange = self._refresh
         self._track_build = params.rebuild == "auto" or params.skin > 0.0
-        self.method, self.threshold, self.cost = method, float(threshold), cost
+        self.method, self.threshold = method, float(threshold)
+        self.cost = load_model(cost)
         self.particles = share_of(particles, self.rank, self.size) if replicated else particles
         if self._track_build:
             self.particles.extra.setdefault("x_build", self.particles.x.copy())
@@ -282,16 +330,19 @@ class ParallelSimulation:
         t1 = _time.perf_counter()
         self.timers["decomposition"] += t1 - t0
         p = self.params
-        if p.neighbour_mode == "direct":
-            nl = build_direct(pt.x, self.grid, p.list_radius, self.dec.bucket, self.dec.counter)
-        else:
-            nl = build_indirect(pt.x, self.grid, p.list_radius, self.dec.bucket)
         owned = self.dec.owned
-        if self._owned_idx.size == pt.size:  # no ghosts (one rank)
-            start, index = nl.start, nl.index
+        rows = None if self._owned_idx.size == pt.size else owned  # ghost rows stay empty
+        if p.neighbour_mode == "direct":
+            nl = build_direct(pt.x, self.grid, p.list_radius, self.dec.bucket, self.dec.counter,
+                              rows=rows)
         else:
-            start, index = owned_rows_list(nl.start, nl.index, owned)
+            nl = build_indirect(pt.x, self.grid, p.list_radius, self.dec.bucket, rows=rows)
+        start, index = nl.start, nl.index
         del nl
+        if isinstance(self.cost, PairLoad):
+            share = 1.0 if self.params.rebuild == "step" else \
+                (self.rebuilds + 1) / max(self.step_count + 1, 1)
+            self.cost.record(pt.kind, start, owned, share)
         if at_build:
             pt.x = pt.extra.pop("x_now")
         elif self._track_build:
@@ -401,18 +452,18 @@ class ParallelSimulation:
         one allgather of (failure, fastest particle, counts, collisions) per rank."""
         p = self.params
         pt = self.particles
-        o = self._owned_idx
-        if o.size == pt.size:  # no ghosts: the arrays themselves
-            x, v, pp, fluid = pt.x, pt.v, pt.p, pt.kind == FLUID
-        else:
-            x, v, pp = pt.x[o], pt.v[o], pt.p[o]
-            fluid = pt.kind[o] == FLUID
-        code, i, vloc = sk.state_check(x, v, pp, fluid, self.domain_lo, self.domain_hi)
-        fail = (int(code), int(pt.gid[o[i]]), x[i].tolist()) if code else None
+        # every local row is checked for non-finite values (a ghost holds its owner's
+        # values: the owner reports the same gid), the box and speeds on the owned fluid
+        fluid = pt.kind == FLUID
+        if self._owned_idx.size != pt.size:
+            fluid &= self.owned
+        code, i, vloc = sk.state_check(pt.x, pt.v, pt.p, fluid, self.domain_lo,
+                                       self.domain_hi)
+        fail = (int(code), int(pt.gid[i]), pt.x[i].tolist()) if code else None
         fast = None
         if self.step_count and fluid.any():
-            vj, j = sk.max_speed(v, fluid)
-            fast = (float(vj), int(pt.gid[o[j]]), x[j].tolist())
+            vj, j = sk.max_speed(pt.v, fluid)
+            fast = (float(vj), int(pt.gid[j]), pt.x[j].tolist())
         reports = self.comm.allgather((fail, fast, self._local_kind_counts().tolist(),
                                        self._collisions_local))
         self._collisions_local = 0
@@ -556,6 +607,8 @@ class ParallelSimulation:
             full.extra.setdefault("x_build", full.x.copy())
         self.particles = share_of(full, self.rank, self.size)
         self._owned_idx = np.arange(self.particles.size)
+        if isinstance(self.cost, PairLoad):
+            self.cost.load = None  # rows of the old list: the first rebuild guesses
         self.dec = self._new_decomposition()
         self._distributed = False
         self.time = float(state["time"])

@@ -274,6 +274,8 @@ BAD = {
                            "probes.pressure[0].position", "outside the tank"),
     "probe_wrong_dimension": (lambda d: d["probes"]["water_level"][0].update(
         position=[0.05, 0.0]), "probes.water_level[0].position", "needs 1 entry"),
+    "kind_cost_without_kinds_load": (_set("parallel.cost", {"fluid": 8}), "parallel.cost",
+                                     "parallel.load: kinds"),
 }
 
 

@@ -35,7 +35,8 @@ CONFIG = {
     "run": {"end_time": END, "output_interval": INTERVAL, "checkpoint_interval": INTERVAL,
             "progress": False},
     "output": {"float32": False},
-    "parallel": {"partition": "sfc", "balance_threshold": 0.02, "cost": {"fluid": 8}},
+    "parallel": {"partition": "sfc", "balance_threshold": 0.02, "load": "kinds",
+                 "cost": {"fluid": 8}},
     "probes": {"pressure": [{"name": "left_wall", "position": [0.0, 0.025, 0.0125]}],
                "water_level": [{"name": "column", "position": [0.025, 0.025]}]},
 }
