@@ -7,11 +7,21 @@ stepped by :class:`mps_core.parallel.driver.ParallelSimulation` under ``mpiexec 
 with ``--threads`` numba threads per rank, after ``--warmup`` steps (JIT cache loads,
 the first partition):
 
-* strong: the same case on every rank count;
+* strong: the same case on every rank count; efficiency = T_serial / (R T_R);
 * weak: the channel ``R x --breadth`` wide on R ranks (the particles per rank stay about
-  the same).
+  the same). Its work is not exactly R times the narrow channel's (the end walls do not
+  widen), so the ideal time is the wide channel's serial time over R, and efficiency =
+  T_serial(wide) / (R T_R(wide));
+* ceiling: R independent serial runs at the same time (``mpiexec -n R`` of the serial
+  driver, no communication): what the cores give when all are busy (shared cache, memory
+  bandwidth, clock), the best a decomposition could reach here.
+
+Both schemes (``--schemes emps simps``): E-MPS, and SI-MPS with the distributed PPE.
 
 Reported per run: seconds per step (the slowest rank), particle-steps per second, the
+compute imbalance (max/mean - 1 over the ranks of the seconds in the kernels: viscosity,
+collision, pressure, gradient and list build, halo refreshes excluded; the waits of the
+others show in ``halo``, ``other`` and ``decomposition``) and the load model's, the
 phases (largest over the ranks; ``halo``: ghost refreshes between rebuilds,
 ``decomposition``: migration, balancing, halo tables, ghost exchange, with its parts), the
 shares of communication and decomposition in the step, ghosts per rank, rebalances and
@@ -21,7 +31,7 @@ the results; the script refuses to start when it exceeds ``--max-load`` (default
 other work on the cores would be measured too.
 
     python benchmarks/mps_scaling.py                       # -> benchmarks/results/mps_scaling.json
-    python benchmarks/mps_scaling.py --ranks 1 2 4 --resolution 24 --steps 40
+    python benchmarks/mps_scaling.py --ranks 1 2 4 --resolution 32 --steps 40
 """
 
 from __future__ import annotations
@@ -37,16 +47,21 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+#: the phases that are kernel work (no waits): the compute imbalance is theirs
+COMPUTE_PHASES = ("viscosity", "collision", "pressure", "pressure_gradient", "neighbour")
 DEFAULT_OUT = ROOT / "benchmarks" / "results" / "mps_scaling.json"
 
 
-def _case(resolution: int, breadth_cells: int, threads: int):
+def _case(resolution: int, breadth_cells: int, threads: int, scheme: str = "emps",
+          rebuild: str = "step"):
     from mps_core.geometry import dam_break
     from mps_core.params import Params, sound_speed_for_depth
 
     a = 0.1
     l0 = a / resolution
-    params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2 * a), threads=threads)
+    skin = dict(step=0.1, auto=0.2)[rebuild]  # 'step': Params' default skin
+    params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2 * a), threads=threads,
+                    scheme=scheme, rebuild=rebuild, skin=skin)
     parts = dam_break(a, l0, params.re_max, dim=3, tank_length=4.5 * a,
                       breadth=breadth_cells * l0)
     return parts, params
@@ -61,7 +76,8 @@ def worker(args: argparse.Namespace) -> None:
     from mps_core.simulation import Simulation
 
     comm = get_comm()
-    parts, params = _case(args.resolution, args.breadth_cells, args.threads)
+    parts, params = _case(args.resolution, args.breadth_cells, args.threads, args.scheme,
+                          args.rebuild)
     n = parts.size
     if args.serial:
         sim = Simulation(parts, params)
@@ -81,17 +97,28 @@ def worker(args: argparse.Namespace) -> None:
         comm.Barrier()
     wall = time.perf_counter() - t0
     summary = sim.summary()
+    compute = sum(sim.timers[k] for k in COMPUTE_PHASES)
+    computes = [compute] if args.serial else comm.allgather(compute)
+    if args.serial and comm.Get_size() > 1:  # the ceiling: independent serial runs at once
+        walls = comm.allgather(wall)
+        if comm.Get_rank():
+            return
+        wall = max(walls)
     if args.serial or comm.Get_rank() == 0:
         timers = summary["timers"]
         out = {"particles": n, "fluid": summary["counts"]["fluid"], "steps": args.steps,
                "wall_s": wall, "s_per_step": wall / args.steps,
                "particle_steps_per_s": n * args.steps / wall,
-               "phases_s": timers}
+               "phases_s": timers,
+               "compute_s_per_rank": computes,
+               "compute_imbalance": float(max(computes) / (sum(computes) / len(computes))
+                                          - 1.0) if sum(computes) else 0.0}
         if not args.serial:
             par = summary["parallel"]
             comm_s = timers["halo"] + par["decomposition_s"]["ghosts"]
             out.update(
                 ghosts_per_rank=par["ghosts"], owned_per_rank=par["owned"],
+                model_imbalance=par["imbalance"],
                 rebalances=par["rebalances"], migrated=par["migrated"],
                 decomposition_parts_s=par["decomposition_s"],
                 share={"communication": comm_s / wall,
@@ -106,13 +133,14 @@ def worker(args: argparse.Namespace) -> None:
         sys.stdout.flush()
 
 
-def _run(nprocs: int, args: argparse.Namespace, breadth_cells: int, serial: bool) -> dict:
+def _run(nprocs: int, args: argparse.Namespace, breadth_cells: int, serial: bool,
+         scheme: str) -> dict:
     mpiexec = Path(sys.executable).parent / "mpiexec"
     cmd = [str(mpiexec), "-n", str(nprocs), sys.executable, str(Path(__file__).resolve()),
            "--worker", "--resolution", str(args.resolution), "--breadth-cells",
            str(breadth_cells), "--threads", str(args.threads), "--steps", str(args.steps),
            "--warmup", str(args.warmup), "--method", args.method, "--threshold",
-           str(args.threshold)]
+           str(args.threshold), "--scheme", scheme, "--rebuild", args.rebuild]
     if serial:
         cmd.append("--serial")
     env = dict(os.environ, NUMBA_NUM_THREADS=str(args.threads),
@@ -127,17 +155,61 @@ def _run(nprocs: int, args: argparse.Namespace, breadth_cells: int, serial: bool
     return json.loads(lines[0][len("RESULT "):])
 
 
+def _series(args: argparse.Namespace, scheme: str) -> dict:
+    """Serial baseline, ceiling, strong and weak series of one scheme."""
+    serial = _run(1, args, args.breadth_cells, True, scheme)
+    ceiling, strong, weak = [], [], []
+    for r in args.ranks:
+        if r > 1:
+            run = _run(r, args, args.breadth_cells, True, scheme)
+            run.update(ranks=r, efficiency=serial["s_per_step"] / run["s_per_step"])
+            ceiling.append(run)
+            print(f"{scheme} ceiling {r} independent serial runs: {run['s_per_step'] * 1e3:.1f}"
+                  f" ms/step, efficiency {run['efficiency']:.2f}", file=sys.stderr)
+    for r in args.ranks:
+        run = _run(r, args, args.breadth_cells, False, scheme)
+        run.update(ranks=r, speedup_vs_serial=serial["s_per_step"] / run["s_per_step"],
+                   efficiency=serial["s_per_step"] / run["s_per_step"] / r)
+        strong.append(run)
+        print(f"{scheme} strong {r} ranks: {run['s_per_step'] * 1e3:.1f} ms/step, speedup "
+              f"{run['speedup_vs_serial']:.2f}, efficiency {run['efficiency']:.2f}, "
+              f"communication {run['share']['communication']:.1%}, compute imbalance "
+              f"{run['compute_imbalance']:.1%}", file=sys.stderr)
+    for r in args.ranks:
+        wide = serial if r == 1 else _run(1, args, args.breadth_cells * r, True, scheme)
+        run = dict(serial) if r == 1 else _run(r, args, args.breadth_cells * r, False, scheme)
+        # the ideal time of the R-times wider channel on R ranks is its serial time / R
+        # (its work is not exactly R times the narrow one's: the end walls do not widen)
+        run.update(ranks=r, breadth_cells=args.breadth_cells * r,
+                   serial_s_per_step=wide["s_per_step"],
+                   work_ratio=wide["s_per_step"] / serial["s_per_step"],
+                   efficiency=wide["s_per_step"] / (r * run["s_per_step"]))
+        weak.append(run)
+        print(f"{scheme} weak {r} ranks: {run['particles']} particles, "
+              f"{run['s_per_step'] * 1e3:.1f} ms/step (serial {wide['s_per_step'] * 1e3:.1f}),"
+              f" efficiency {run['efficiency']:.2f}", file=sys.stderr)
+    return {"serial": serial, "ceiling": ceiling, "strong": strong, "weak": weak}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
-    p.add_argument("--resolution", type=int, default=16, help="a / l0 (16: 27k particles)")
-    p.add_argument("--breadth-cells", type=int, default=8,
+    p.add_argument("--resolution", type=int, default=24, help="a / l0 (24: 65k particles)")
+    p.add_argument("--breadth-cells", type=int, default=16,
                    help="channel breadth in l0 (weak scaling: times the ranks)")
     p.add_argument("--threads", type=int, default=1, help="numba threads per rank")
-    p.add_argument("--steps", type=int, default=30)
-    p.add_argument("--warmup", type=int, default=5)
+    p.add_argument("--steps", type=int, default=20)
+    p.add_argument("--warmup", type=int, default=5,
+                   help="steps before the clock starts ('auto': take enough that the front "
+                        "moves and the lists are rebuilt in the measured steps)")
     p.add_argument("--method", default="rcb", choices=["rcb", "sfc", "metis"])
     p.add_argument("--threshold", type=float, default=0.05)
+    p.add_argument("--schemes", nargs="+", default=["emps", "simps"],
+                   choices=["emps", "simps"])
+    p.add_argument("--scheme", default="emps", help=argparse.SUPPRESS)
+    p.add_argument("--rebuild", default="step", choices=["step", "auto"],
+                   help="list (and decomposition) every step, as the seed, or 'auto' with a "
+                        "skin of 0.2 re (rebuilt when a particle moved 0.1 re)")
     p.add_argument("--max-load", type=float, default=0.5,
                    help="refuse to start above this 1-minute load average")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
@@ -153,29 +225,12 @@ def main(argv: list[str] | None = None) -> int:
               "is busy, not measuring (raise --max-load to measure anyway)", file=sys.stderr)
         return 3
     started = datetime.now(UTC).isoformat(timespec="seconds")
-    serial = _run(1, args, args.breadth_cells, serial=True)
-    strong, weak = [], []
-    for r in args.ranks:
-        run = _run(r, args, args.breadth_cells, serial=False)
-        run.update(ranks=r, speedup_vs_serial=serial["s_per_step"] / run["s_per_step"],
-                   efficiency=serial["s_per_step"] / run["s_per_step"] / r)
-        strong.append(run)
-        print(f"strong {r} ranks: {run['s_per_step'] * 1e3:.1f} ms/step, speedup "
-              f"{run['speedup_vs_serial']:.2f}, communication "
-              f"{run['share']['communication']:.1%}", file=sys.stderr)
-    for r in args.ranks:
-        run = _run(r, args, args.breadth_cells * r, serial=False)
-        base = weak[0]["s_per_step"] if weak else run["s_per_step"]
-        run.update(ranks=r, breadth_cells=args.breadth_cells * r,
-                   efficiency=base / run["s_per_step"])
-        weak.append(run)
-        print(f"weak {r} ranks: {run['particles']} particles, {run['s_per_step'] * 1e3:.1f} "
-              f"ms/step, efficiency {run['efficiency']:.2f}", file=sys.stderr)
+    schemes = {scheme: _series(args, scheme) for scheme in args.schemes}
     result = {
         "benchmark": "mps_scaling",
-        "case": {"name": "dam_break_3d", "scheme": "emps", "a_m": 0.1,
+        "case": {"name": "dam_break_3d", "schemes": args.schemes, "a_m": 0.1,
                  "resolution": args.resolution, "breadth_cells": args.breadth_cells,
-                 "rebuild": "step", "partition": args.method, "threshold": args.threshold},
+                 "rebuild": args.rebuild, "partition": args.method, "threshold": args.threshold},
         "threads_per_rank": args.threads, "steps": args.steps, "warmup": args.warmup,
         "machine": {"node": platform.node(), "cpus": os.cpu_count(),
                     "python": platform.python_version()},
@@ -183,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
         "started": started,
         "command": " ".join([Path(sys.executable).name, "benchmarks/mps_scaling.py",
                              *(argv if argv is not None else sys.argv[1:])]),
-        "serial": serial, "strong": strong, "weak": weak,
+        "schemes": schemes,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")

@@ -77,6 +77,12 @@ class Decomposition:
     def _cost(self, particles: Particles) -> np.ndarray | None:
         return None if self.cost is None else self.cost(particles)
 
+    def _secondary(self, particles: Particles) -> np.ndarray | None:
+        """The cost model's second constraint per particle (its ``secondary`` method, e.g.
+        :meth:`~mps_core.parallel.driver.PairLoad.secondary`), or None."""
+        second = getattr(self.cost, "secondary", None)
+        return None if second is None else second(particles)
+
     def rebuild(self, particles: Particles, sort: bool = False) -> Particles:
         """Collective: drop the ghosts, send every particle to the owner of its bucket
         (repartitioning first on the first call or above the threshold), rebuild the halo
@@ -92,13 +98,18 @@ class Decomposition:
         if self.owner is None:
             weight = particle_weight(particles, self._cost(particles))
             weights = bucket_weights(bucket, self.grid.count, weight, self.comm)
+            second = self._secondary(particles)
+            if second is not None:
+                second = bucket_weights(bucket, self.grid.count,
+                                        particle_weight(particles, second), self.comm)
             self.owner = partition(weights, self.grid.shape, int(self.comm.Get_size()),
-                                   self.method)
+                                   self.method, second)
             bucket = migrate(particles, bucket, self.owner, self.comm)
         else:
             bucket, self.balance = rebalance(particles, bucket, self.owner, self.grid.shape,
                                              self.threshold, self.method,
-                                             self._cost(particles), self.comm)
+                                             self._cost(particles), self.comm,
+                                             secondary=self._secondary(particles))
             self.rebalances += int(self.balance.repartitioned)
             self.owner = self.balance.owner
         t1 = clock()

@@ -62,6 +62,9 @@ from mps_core.timestep import check_fixed_dt, stable_dt
 #: phases of the parallel step: those of Simulation, plus the halo refreshes between
 #: rebuilds and the decomposition (migration, balancing, halo tables, full ghost exchange)
 PARALLEL_PHASES = (*PHASES, "halo", "decomposition")
+#: the phases that are kernel work on this rank's particles (waits are in halo, other and
+#: decomposition): what PairLoad.calibrate measures
+KERNEL_PHASES = ("viscosity", "collision", "pressure", "pressure_gradient", "neighbour")
 
 
 def rows_of(particles: Particles, rows: np.ndarray | slice) -> Particles:
@@ -95,17 +98,29 @@ ROW_GUESS = 40
 
 
 class PairLoad:
-    """Load model of the partition: particle i costs ``row_i (ENTRY_PASSES[kind_i] + f
-    ENTRY_BUILD) + ROW_BASE`` (integer ns), its work in a step, from its row length in the
-    neighbour list of the last build; f is the share of steps that rebuild the list (1 for
-    ``rebuild = "step"``). :meth:`record` takes the owned rows in their order, which the
-    next rebuild's particles keep; before the first list every row has ``ROW_GUESS``
-    entries. A fluid particle inside the water costs about twice a dummy at the edge of
-    the tank, so balancing counts alone leaves the rank with the water doing most of the
-    work (the seed balanced the work, to about 5 %)."""
+    """Load model of the partition: particle i costs ``s_r (row_i (ENTRY_PASSES[kind_i] + f
+    ENTRY_BUILD) + ROW_BASE)``, its work in a step, from its row length in the neighbour
+    list of the last build; f is the share of steps that rebuild the list (1 for
+    ``rebuild = "step"``); s_r, the rank's measured seconds per model unit over the mean of
+    the ranks (:meth:`calibrate`, smoothed), absorbs what the constants miss (a rank whose
+    cores are slower, cache effects, the O(n) work of a step). :meth:`record` takes the
+    owned rows in their order, which the next rebuild's particles keep; before the first
+    list every row has ``ROW_GUESS`` entries. Balancing counts alone leaves the rank with
+    the water doing most of the work (the seed balanced the work, to about 5 %).
 
-    def __init__(self) -> None:
+    The partition then depends on measured times, so it differs from run to run; the
+    results do not (every kernel is a per-particle gather: round-off)."""
+
+    #: weight of a new measurement in the smoothed scale
+    SMOOTHING = 0.3
+    #: integer resolution of the scaled loads
+    UNIT = 64
+
+    def __init__(self, comm=None) -> None:
+        self.comm = comm
         self.load: np.ndarray | None = None
+        self.scale = 1.0
+        self.calibrations = 0
 
     def record(self, kind: np.ndarray, start: np.ndarray, owned: np.ndarray,
                build_share: float = 1.0) -> None:
@@ -115,21 +130,44 @@ class PairLoad:
             int(round(min(max(build_share, 0.0), 1.0) * ENTRY_BUILD))
         self.load = rows * per_entry + ROW_BASE
 
+    def calibrate(self, busy_s: float) -> None:
+        """Collective: the seconds this rank spent in the kernels since the last
+        calibration, against its model load: s_r <- (1 - a) s_r + a (t_r / m_r) / (sum t /
+        sum m) with a = SMOOTHING (one Allreduce of two numbers)."""
+        model = float(self.load.sum()) if self.load is not None else 0.0
+        unknown = float(model <= 0.0 or busy_s <= 0.0)  # no list yet, or timers were reset
+        total = allreduce_sum(np.array([busy_s, model, unknown]), self.comm)
+        if total[2] > 0.0:  # every rank skips together
+            return
+        estimate = (busy_s / model) / (total[0] / total[1])
+        a = self.SMOOTHING if self.calibrations else 1.0
+        self.scale = (1.0 - a) * self.scale + a * float(np.clip(estimate, 0.25, 4.0))
+        self.calibrations += 1
+
+    @staticmethod
+    def secondary(particles: Particles) -> np.ndarray:
+        """The second constraint of the partition: the fluid particles, whose phases
+        (viscosity, collision, gradient) run between halo exchanges, so that a cut that
+        balances the total but leaves the water on one rank is not taken."""
+        return (particles.kind == FLUID).astype(np.int64)
+
     def __call__(self, particles: Particles) -> np.ndarray:
         if self.load is not None and self.load.size == particles.size:
-            return self.load
-        return ROW_GUESS * (ENTRY_PASSES[particles.kind.astype(np.int64)] + ENTRY_BUILD) + \
+            return np.rint(self.load * (self.scale * self.UNIT)).astype(np.int64)
+        guess = ROW_GUESS * (ENTRY_PASSES[particles.kind.astype(np.int64)] + ENTRY_BUILD) + \
             ROW_BASE
+        return guess * self.UNIT
 
 
-def load_model(cost: str | Callable | None) -> Callable[[Particles], np.ndarray] | None:
+def load_model(cost: str | Callable | None,
+               comm=None) -> Callable[[Particles], np.ndarray] | None:
     """The partition's load model from the ``cost`` argument of :class:`ParallelSimulation`:
     ``"pairs"`` -> a fresh :class:`PairLoad`, ``"particles"`` or None -> None (counts), a
     callable as it is."""
     if cost is None or callable(cost):
         return cost
     if cost == "pairs":
-        return PairLoad()
+        return PairLoad(comm)
     if cost == "particles":
         return None
     raise ValueError(f"unknown load model {cost!r} (pairs, particles or a callable)")
@@ -196,7 +234,8 @@ class ParallelSimulation:
         self.scheme.exchange = self._refresh
         self._track_build = params.rebuild == "auto" or params.skin > 0.0
         self.method, self.threshold = method, float(threshold)
-        self.cost = load_model(cost)
+        self.cost = load_model(cost, self.comm)
+        self._busy_mark = 0.0  # kernel seconds at the last load calibration
         self.particles = share_of(particles, self.rank, self.size) if replicated else particles
         if self._track_build:
             self.particles.extra.setdefault("x_build", self.particles.x.copy())
@@ -321,6 +360,10 @@ class ParallelSimulation:
         if at_build:
             pt.extra["x_now"] = pt.x
             pt.x = np.ascontiguousarray(pt.extra["x_build"]).copy()
+        if isinstance(self.cost, PairLoad) and self._distributed:
+            busy = sum(self.timers[k] for k in KERNEL_PHASES)
+            self.cost.calibrate(max(busy - self._busy_mark, 0.0))
+            self._busy_mark = busy
         before = self.dec.balance
         self.dec.rebuild(pt, sort=True)
         if self._distributed and self.dec.balance is not before:

@@ -147,11 +147,15 @@ class Balance:
 
 def rebalance(particles: Particles, bucket: np.ndarray, owner: np.ndarray, shape,
               threshold: float = 0.05, method: str = "rcb", cost: np.ndarray | None = None,
-              comm=None, force: bool = False) -> tuple[np.ndarray, Balance]:
+              comm=None, force: bool = False,
+              secondary: np.ndarray | None = None) -> tuple[np.ndarray, Balance]:
     """Repartition when ``max/mean - 1`` of the rank loads exceeds ``threshold`` (or
-    ``force``), keeping the old partition unless the new one is better; then migrate
-    (collective, ``particles`` changed in place). Returns the sorted buckets of the
-    particles now held and a :class:`Balance` with the owner array to use from now on."""
+    ``force``), keeping the old partition unless the new one is better by a quarter of
+    the threshold at least (measured loads are noisy: no repartition for nothing); then
+    migrate (collective, ``particles`` changed in place). ``secondary``: an integer second
+    load per particle for :func:`~mps_core.parallel.partition.partition`. Returns the
+    sorted buckets of the particles now held and a :class:`Balance` with the owner array
+    to use from now on."""
     comm = get_comm(comm)
     size = int(comm.Get_size())
     bucket = np.asarray(bucket, dtype=np.int64).reshape(-1)
@@ -162,9 +166,13 @@ def rebalance(particles: Particles, bucket: np.ndarray, owner: np.ndarray, shape
     new_owner, after, changed = np.asarray(owner, dtype=np.int32), before, False
     if before > threshold or force:
         weights = bucket_weights(bucket, nb, weight, comm)
-        candidate = partition(weights, shape, size, method)
+        second = None if secondary is None else \
+            bucket_weights(bucket, nb, particle_weight(particles, secondary), comm)
+        candidate = partition(weights, shape, size, method, second)
         cand_imb = imbalance(weights, candidate, size)
-        if cand_imb < before and not np.array_equal(candidate, new_owner):
+        gain = before - cand_imb
+        if (gain > 0.25 * threshold or (force and gain > 0)) and \
+                not np.array_equal(candidate, new_owner):
             new_owner, after, changed = candidate, cand_imb, True
     leaving = np.count_nonzero(new_owner[bucket] != comm.Get_rank())
     moved = int(allreduce_sum(np.array([leaving], dtype=np.int64), comm)[0])

@@ -62,10 +62,23 @@ def _nearest_cut(cum: np.ndarray, target: float) -> int:
     return i if target - below <= cum[i] - target else i + 1
 
 
-def partition_rcb(weights, shape, nranks: int) -> np.ndarray:
+#: an axis whose cut splits the secondary weight within this fraction of the best axis's
+#: counts as just as good (the longest of those is taken: the smaller cut surface)
+SECONDARY_SLACK = 0.02
+
+
+def partition_rcb(weights, shape, nranks: int, secondary=None) -> np.ndarray:
     """Recursive coordinate bisection of the bucket grid into ``nranks`` parts of equal
-    weight (see the module docstring); returns ``owner[nbuckets]``."""
+    weight (see the module docstring); returns ``owner[nbuckets]``.
+
+    ``secondary`` (optional, one weight per bucket): a second load to split in the same
+    proportion, e.g. the fluid particles, whose kernel phases run between halo exchanges
+    and so must be balanced on their own (a two-constraint partition, as ParMETIS's
+    ``ncon = 2``). Every cut still splits ``weights`` at ``k1/k``; of the three axes the
+    one whose cut splits ``secondary`` nearest ``k1/k`` is taken (within
+    ``SECONDARY_SLACK``, the longest). Without it the axis is the longest."""
     w, shape = _check(weights, shape, nranks)
+    w2 = None if secondary is None else _check(secondary, shape, nranks)[0]
     coords = bucket_coords(shape)
     owner = np.zeros(w.size, dtype=np.int32)
     stack = [(np.arange(w.size, dtype=np.int64), 0, int(nranks))]
@@ -80,14 +93,24 @@ def partition_rcb(weights, shape, nranks: int) -> np.ndarray:
         c = coords[:, ids]
         occupied = c[:, ww > 0]
         extent = occupied.max(axis=1) - occupied.min(axis=1)
-        axis = int(np.argmax(extent))
-        rest = sorted((a for a in range(3) if a != axis), key=lambda a: (-extent[a], a))
-        n1, n2 = int(shape[rest[0]]), int(shape[rest[1]])
-        key = (c[axis] * n1 + c[rest[0]]) * n2 + c[rest[1]]
-        order = np.argsort(key, kind="stable")
-        cum = np.cumsum(ww[order])
         k1 = k // 2
-        cut = _nearest_cut(cum, cum[-1] * k1 / k)
+        by_length = sorted(range(3), key=lambda a: (-extent[a], a))
+        candidates = []
+        for axis in by_length if w2 is not None else by_length[:1]:
+            rest = sorted((a for a in range(3) if a != axis), key=lambda a: (-extent[a], a))
+            n1, n2 = int(shape[rest[0]]), int(shape[rest[1]])
+            key = (c[axis] * n1 + c[rest[0]]) * n2 + c[rest[1]]
+            order = np.argsort(key, kind="stable")
+            cum = np.cumsum(ww[order])
+            cut = _nearest_cut(cum, cum[-1] * k1 / k)
+            miss = 0.0
+            if w2 is not None:
+                s2 = w2[ids][order]
+                total2 = s2.sum()
+                miss = abs(s2[:cut].sum() / total2 - k1 / k) if total2 > 0 else 0.0
+            candidates.append((miss, order, cut))
+        best = min(m for m, _, _ in candidates)
+        _, order, cut = next(cand for cand in candidates if cand[0] <= best + SECONDARY_SLACK)
         stack.append((ids[order[cut:]], r0 + k1, k - k1))
         stack.append((ids[order[:cut]], r0, k1))
     return owner
@@ -225,10 +248,15 @@ METHODS: dict[str, Callable[..., np.ndarray]] = {"rcb": partition_rcb, "sfc": pa
                                                  "metis": partition_metis}
 
 
-def partition(weights, shape, nranks: int, method: str = "rcb") -> np.ndarray:
-    """``owner[nbuckets]`` by the named method (``"rcb"``, ``"sfc"`` or ``"metis"``)."""
+def partition(weights, shape, nranks: int, method: str = "rcb",
+              secondary=None) -> np.ndarray:
+    """``owner[nbuckets]`` by the named method (``"rcb"``, ``"sfc"`` or ``"metis"``);
+    ``secondary``: the second constraint of :func:`partition_rcb` (the other methods
+    balance ``weights`` only)."""
     if method not in METHODS:
         raise ValueError(f"unknown partition method {method!r}; choose from {sorted(METHODS)}")
+    if method == "rcb":
+        return partition_rcb(weights, shape, nranks, secondary)
     return METHODS[method](weights, shape, nranks)
 
 

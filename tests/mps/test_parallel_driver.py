@@ -34,6 +34,7 @@ from mps_core.checkpoint import read_checkpoint, write_checkpoint  # noqa: E402
 from mps_core.io import read_index, read_snapshot  # noqa: E402
 from mps_core.parallel import SerialComm  # noqa: E402
 from mps_core.parallel.driver import ParallelSimulation  # noqa: E402
+from mps_core.particles import Particles  # noqa: E402
 from mps_core.simulation import InstabilityError, Simulation  # noqa: E402
 
 FIELDS_COMPARED = ("x", "v", "p", "n", "kind", "body", "gid")
@@ -224,3 +225,53 @@ def test_one_rank_distributed_pcg_matches_scipy_cg():
         assert sim.scheme.stats["iterations"] == ref.scheme.stats["iterations"]
     a, b = by_gid(ref.particles), by_gid(sim.gather())
     assert np.max(np.abs(a["p"] - b["p"])) <= params.solver_rtol * a["p"].max()
+
+
+class _TwoRankSums(SerialComm):
+    """One rank of two: Allreduce adds the other rank's values (given)."""
+
+    def __init__(self, other):
+        super().__init__()
+        self.other = np.asarray(other, dtype=float)
+
+    def Allreduce(self, sendbuf, recvbuf, op=None):
+        recvbuf[...] = sendbuf + self.other
+
+
+def test_pair_load_is_row_length_times_the_passes_of_the_kind_plus_the_base():
+    from mps_core.parallel.driver import ENTRY_BUILD, ENTRY_PASSES, ROW_BASE, PairLoad
+    from mps_core.particles import DUMMY, FLUID, WALL
+
+    kind = np.array([FLUID, WALL, DUMMY, FLUID], dtype=np.int8)
+    start = np.array([0, 50, 80, 120, 130])
+    owned = np.array([True, True, True, False])
+    model = PairLoad(SerialComm())
+    model.record(kind, start, owned, build_share=1.0)
+    rows = np.array([50, 30, 40])
+    expect = rows * (ENTRY_PASSES[[FLUID, WALL, DUMMY]] + ENTRY_BUILD) + ROW_BASE
+    assert np.array_equal(model.load, expect)
+    model.record(kind, start, owned, build_share=0.0)  # lists kept over many steps
+    assert np.array_equal(model.load, rows * ENTRY_PASSES[[FLUID, WALL, DUMMY]] + ROW_BASE)
+    parts = Particles.from_positions(np.zeros((3, 3)), kind=kind[:3])
+    assert np.array_equal(model(parts), model.load * PairLoad.UNIT)
+    assert np.array_equal(PairLoad.secondary(parts), [1, 0, 0])
+
+
+def test_pair_load_scale_follows_the_measured_seconds_per_model_unit():
+    from mps_core.parallel.driver import PairLoad
+
+    model = PairLoad(SerialComm())
+    model.load = np.full(10, 100)
+    model.calibrate(0.5)  # one rank: its own mean, scale stays 1
+    assert model.scale == pytest.approx(1.0)
+    # this rank: 1000 units in 0.3 s; the other: 1000 units in 0.1 s -> 1.5x the mean cost
+    model = PairLoad(_TwoRankSums([0.1, 1000.0, 0.0]))
+    model.load = np.full(10, 100)
+    model.calibrate(0.3)
+    assert model.scale == pytest.approx(1.5)
+    model.calibrate(0.3)  # smoothed: a repeat of the same measurement keeps it
+    assert model.scale == pytest.approx(1.5)
+    model = PairLoad(_TwoRankSums([0.0, 0.0, 1.0]))  # the other rank has no measure yet
+    model.load = np.full(10, 100)
+    model.calibrate(0.3)
+    assert model.scale == 1.0 and model.calibrations == 0

@@ -197,3 +197,42 @@ def test_halo_plan_matches_until_owner_or_occupancy_changes():
     mine[np.flatnonzero(owner == 1)[0]] += 1
     assert not plan.matches(owner, mine)
     assert not plan.matches(partition(w, shape, 3, "rcb"), w)
+
+
+def water_and_walls(shape):
+    """Bucket weights of a dam break: a water column in the lowest x quarter (heavy
+    buckets, every one fluid) inside a tank whose walls and dummies line every face
+    (lighter buckets, no fluid); returns (total load, fluid count) per bucket."""
+    c = bucket_coords(shape)
+    water = (c[0] < shape[0] // 4) & (c[2] < shape[2] // 2)
+    wall = ((c[0] < 2) | (c[0] >= shape[0] - 2) | (c[1] < 2) | (c[1] >= shape[1] - 2)
+            | (c[2] < 2))
+    fluid = np.where(water & ~wall, 12, 0)
+    load = fluid * 40 + np.where(wall, 12 * 25, 0)
+    return load, fluid
+
+
+@pytest.mark.parametrize("nranks,water_imbalance", [(2, 0.05), (4, 0.3)])
+def test_two_constraint_rcb_splits_the_water_as_well_as_the_total_load(nranks,
+                                                                       water_imbalance):
+    """2 ranks: the cut along y halves both. 4 ranks: inside a half no single plane halves
+    both (the heavy side walls pull the y cut off centre, a z cut leaves 5/8 of the water
+    below it), so the water is split 5:3 in each half, where the plain cuts give one rank
+    2.3x its share."""
+    shape = (48, 16, 20)
+    load, fluid = water_and_walls(shape)
+    plain = partition(load, shape, nranks, "rcb")
+    both = partition(load, shape, nranks, "rcb", secondary=fluid)
+    bound = balance_bound(load, nranks, "rcb")
+    # the longest-axis cut leaves all the water on the ranks of the low-x side
+    assert imbalance(fluid, plain, nranks) > 0.95
+    assert imbalance(fluid, both, nranks) < water_imbalance
+    assert imbalance(load, both, nranks) <= max(0.05, bound)
+    assert np.array_equal(both, partition(load, shape, nranks, "rcb", secondary=fluid))
+
+
+def test_secondary_weight_of_zero_keeps_the_plain_rcb_cut():
+    shape = (40, 24, 12)
+    w = skewed(shape)
+    assert np.array_equal(partition(w, shape, 3, "rcb"),
+                          partition(w, shape, 3, "rcb", secondary=np.zeros_like(w)))
