@@ -113,6 +113,11 @@ class PairLoad:
 
     #: weight of a new measurement in the smoothed scale
     SMOOTHING = 0.3
+    #: steps between calibrations: one step's times are too noisy (a shared machine, the
+    #: order of the phases), and a scale that jumps makes the partition jump with it
+    WINDOW = 20
+    #: bounds of one measured scale
+    CLIP = (0.5, 2.0)
     #: integer resolution of the scaled loads
     UNIT = 64
 
@@ -132,7 +137,8 @@ class PairLoad:
 
     def calibrate(self, busy_s: float) -> None:
         """Collective: the seconds this rank spent in the kernels since the last
-        calibration, against its model load: s_r <- (1 - a) s_r + a (t_r / m_r) / (sum t /
+        calibration (the driver calls it at a rebuild at least ``WINDOW`` steps after the
+        last), against its model load: s_r <- (1 - a) s_r + a (t_r / m_r) / (sum t /
         sum m) with a = SMOOTHING (one Allreduce of two numbers)."""
         model = float(self.load.sum()) if self.load is not None else 0.0
         unknown = float(model <= 0.0 or busy_s <= 0.0)  # no list yet, or timers were reset
@@ -141,7 +147,7 @@ class PairLoad:
             return
         estimate = (busy_s / model) / (total[0] / total[1])
         a = self.SMOOTHING if self.calibrations else 1.0
-        self.scale = (1.0 - a) * self.scale + a * float(np.clip(estimate, 0.25, 4.0))
+        self.scale = (1.0 - a) * self.scale + a * float(np.clip(estimate, *self.CLIP))
         self.calibrations += 1
 
     @staticmethod
@@ -236,6 +242,7 @@ class ParallelSimulation:
         self.method, self.threshold = method, float(threshold)
         self.cost = load_model(cost, self.comm)
         self._busy_mark = 0.0  # kernel seconds at the last load calibration
+        self._busy_step = 0  # and its step
         self.particles = share_of(particles, self.rank, self.size) if replicated else particles
         if self._track_build:
             self.particles.extra.setdefault("x_build", self.particles.x.copy())
@@ -360,10 +367,11 @@ class ParallelSimulation:
         if at_build:
             pt.extra["x_now"] = pt.x
             pt.x = np.ascontiguousarray(pt.extra["x_build"]).copy()
-        if isinstance(self.cost, PairLoad) and self._distributed:
+        if isinstance(self.cost, PairLoad) and self._distributed and \
+                self.step_count - self._busy_step >= PairLoad.WINDOW:
             busy = sum(self.timers[k] for k in KERNEL_PHASES)
             self.cost.calibrate(max(busy - self._busy_mark, 0.0))
-            self._busy_mark = busy
+            self._busy_mark, self._busy_step = busy, self.step_count
         before = self.dec.balance
         self.dec.rebuild(pt, sort=True)
         if self._distributed and self.dec.balance is not before:
@@ -652,6 +660,8 @@ class ParallelSimulation:
         self._owned_idx = np.arange(self.particles.size)
         if isinstance(self.cost, PairLoad):
             self.cost.load = None  # rows of the old list: the first rebuild guesses
+        self._busy_mark = sum(self.timers[k] for k in KERNEL_PHASES)
+        self._busy_step = int(state["step"])
         self.dec = self._new_decomposition()
         self._distributed = False
         self.time = float(state["time"])
