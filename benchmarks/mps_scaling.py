@@ -97,6 +97,7 @@ def worker(args: argparse.Namespace) -> None:
         comm.Barrier()
     wall = time.perf_counter() - t0
     summary = sim.summary()
+    halo_cost = None if args.serial or comm.Get_size() == 1 else _halo_cost(sim, comm)
     compute = sum(sim.timers[k] for k in COMPUTE_PHASES)
     computes = [compute] if args.serial else comm.allgather(compute)
     if args.serial and comm.Get_size() > 1:  # the ceiling: independent serial runs at once
@@ -129,8 +130,41 @@ def worker(args: argparse.Namespace) -> None:
                        "ghost_exchange": par["decomposition_s"]["ghosts"] / wall,
                        "neighbour_lists": timers["neighbour"] / wall})
             out["ghost_fraction"] = float(np.sum(par["ghosts"]) / n)
+            out["halo_cost"] = halo_cost
         sys.stdout.write("RESULT " + json.dumps(out) + "\n")
         sys.stdout.flush()
+
+
+def _halo_cost(sim, comm, repeats: int = 50) -> dict:
+    """Seconds per halo refresh of 8 bytes (p) and of 48 bytes (x, v) per ghost, the
+    ranks in step (a barrier before each timing), and of a one-number Allreduce: the
+    latency a and the per-byte cost of t = a + bytes / B, for the cost model."""
+    import numpy as np
+
+    from mps_core.parallel.comm import allreduce_max
+
+    pt = sim.particles
+    ghosts = int(pt.size - sim.n_owned)
+    total_ghosts = int(np.sum(comm.allgather(ghosts)))
+    out = {"ghosts_per_rank": comm.allgather(ghosts), "repeats": repeats}
+    for key, names in (("p_s", ("p",)), ("xv_s", ("x", "v"))):
+        comm.Barrier()
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            sim.dec.exchange_fields(pt, names)
+        out[key] = float(allreduce_max(np.array([(time.perf_counter() - t0) / repeats]),
+                                       comm)[0])
+    comm.Barrier()
+    t0 = time.perf_counter()
+    for _ in range(4 * repeats):
+        allreduce_max(np.zeros(1), comm)
+    out["allreduce_s"] = (time.perf_counter() - t0) / (4 * repeats)
+    # t = a + bytes_per_ghost * ghosts / B over the two sizes (mean ghosts per rank)
+    g = total_ghosts / comm.Get_size()
+    per_byte = (out["xv_s"] - out["p_s"]) / (40.0 * g) if g else 0.0
+    out["bandwidth_B_per_s"] = 1.0 / per_byte if per_byte > 0 else None
+    out["latency_s"] = out["p_s"] - 8.0 * g * per_byte
+    return out
 
 
 def _run(nprocs: int, args: argparse.Namespace, breadth_cells: int, serial: bool,

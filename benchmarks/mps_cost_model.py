@@ -1,0 +1,194 @@
+"""Cost model of the distributed E-MPS step for the seed's weak-scaling series (issue
+"Distributed-memory MPS"; DESIGN.md section 7), from costs measured on this machine.
+
+The seed (FX10, one MPI rank per 16-core node, 4,194,304 particles per node, re = 2.0 l0)
+ran 50,331,648 particles on 12 nodes in 0.138 s per step and 20,132,659,200 on 4,800 nodes
+in 0.146 s (weak-scaling efficiency 0.945). This script predicts what our code would take
+on the same series, term by term, per step and per rank of n particles, P ranks:
+
+    compute        t_c n / (c e)                      t_c: kernel s per particle-step on
+                                                      one core (measured); c cores per rank,
+                                                      e their thread efficiency (measured
+                                                      at 2 threads, assumed for c)
+    decomposition  t_d n                              migration, halo tables, sorts: numpy
+                                                      on one core per rank (measured)
+    halo           sum over the step's exchanges of   g ghosts of a cube of n particles with
+                   m a + b_e g (1/B + 1/B_p)          a halo w = list radius thick:
+                                                      g = (n^(1/3) + 2 w)^3 - n; m = 26
+                                                      neighbour ranks (3D, interior); b_e
+                                                      bytes per ghost of exchange e; a, B:
+                                                      latency and bandwidth of the network;
+                                                      B_p: our pack/copy/unpack rate
+                                                      (measured between 2 ranks here)
+    collectives    k (2 a log2 P) + P r / B           k small Allreduces per step (dt,
+                                                      displacement, loads); the checks'
+                                                      allgather of P records of r bytes
+    global grid    t_g N / q                          the O(global buckets) passes of a
+                                                      rebuild (bucket counts, the sort's
+                                                      counter, the owner array): N / q
+                                                      buckets of q particles (measured t_g)
+
+Two scenarios: "as built" (the code of today), and "threaded decomposition, distributed
+owner map": the two changes the model shows are needed at the seed's sizes (the
+decomposition's numpy passes run on one core of the rank, t_d n / (c e) once threaded;
+the owner array and per-bucket passes cover only the rank's buckets and its halo, the
+global-grid term goes).
+
+Assumptions (stated, not measured): one rank per node as the seed; the network's a and B
+(defaults: 2 us and 5 GB/s, the order of FX10's Tofu links; pass your cluster's); every
+rank an interior cube (26 neighbours, the worst case); e = 0.9 on 16 cores (0.93 measured
+at 2 threads here); the list rebuilt every step ('step', as the seed's tables); q = 10
+particles per bucket (a domain mostly of water).
+
+    python benchmarks/mps_cost_model.py        # -> benchmarks/results/mps_cost_model.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SCALING = ROOT / "benchmarks" / "results" / "mps_scaling.json"
+DEFAULT_OUT = ROOT / "benchmarks" / "results" / "mps_cost_model.json"
+
+#: the seed's weak-scaling series: nodes, particles (4,194,304 per node), s per step
+SEED_NODES = (12, 48, 192, 768, 1536, 3072, 4800)
+SEED_PER_NODE = 4_194_304
+SEED_TIMES = {12: 0.138, 4800: 0.146}
+
+#: bytes per ghost of the exchanges of one E-MPS step ('step' rebuild): the full ghost
+#: exchange of the rebuild (every field: x, v, p, n, kind, body, gid + x_build), then
+#: x, v after the predictor, after the collisions and after the corrector, p after the
+#: pressure and twice for the dummies' wall pressure
+EXCHANGE_BYTES = (113, 48, 48, 48, 8, 8, 8)
+
+
+def grid_pass_cost(buckets: int = 4_000_000, repeats: int = 5) -> float:
+    """Seconds per bucket of the O(nbuckets) work of one rebuild: bucket counts of the local
+    particles (bincount to the global size), the cumulative counter, an owner lookup and
+    the comparison of the counts with the last plan's (as HaloExchanger.update and
+    sort_local do), on a rank holding 1 % of the buckets' particles."""
+    rng = np.random.default_rng(0)
+    local = np.sort(rng.integers(0, buckets // 100, size=buckets // 10))
+    owner = np.zeros(buckets, dtype=np.int32)
+    last = np.zeros(buckets, dtype=np.int64)
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        counts = np.bincount(local, minlength=buckets).astype(np.int64)
+        counter = np.zeros(buckets + 1, dtype=np.int64)
+        np.cumsum(np.bincount(local, minlength=buckets), out=counter[1:])
+        _ = np.array_equal(counts, last) and bool(np.all(owner[local] == 0))
+        best = min(best, time.perf_counter() - t0)
+    return best / buckets
+
+
+def measured(scaling: dict) -> dict:
+    """Per-particle and per-halo costs from the E-MPS 'step' series of mps_scaling.json."""
+    emps = scaling["schemes"]["emps"]
+    two = next(r for r in emps["strong"] if r["ranks"] == 2)
+    steps = two["steps"]
+    owned = np.asarray(two["owned_per_rank"], dtype=float)
+    compute = np.asarray(two["compute_s_per_rank"], dtype=float) / steps
+    t_c = float(np.mean(compute / owned))
+    t_d = float(two["phases_s"]["decomposition"] / steps / owned.max())
+    halo = two.get("halo_cost") or {}
+    pack = halo.get("bandwidth_B_per_s") or 5e8
+    return {"t_c_s_per_particle_step": t_c, "t_d_s_per_particle_step": t_d,
+            "pack_B_per_s": pack, "halo_measured": halo,
+            "source": "schemes.emps.strong[ranks=2]",
+            "threads_per_rank": scaling.get("threads_per_rank", 1)}
+
+
+def ghosts(n: float, width: float) -> float:
+    """Ghost particles around a cube of n particles (lattice spacing 1) with a halo of
+    ``width`` spacings on every side."""
+    side = n ** (1.0 / 3.0)
+    return (side + 2.0 * width) ** 3 - n
+
+
+def predict(n: int, ranks: int, costs: dict, args: argparse.Namespace,
+            fixed: bool = False) -> dict:
+    """Seconds per step of each term for ranks of n particles (``fixed``: the threaded
+    decomposition and distributed owner map scenario)."""
+    g = ghosts(n, args.halo_width)
+    cores = args.cores * args.thread_efficiency
+    compute = costs["t_c_s_per_particle_step"] * n / cores
+    decomposition = costs["t_d_s_per_particle_step"] * n / (cores if fixed else 1.0)
+    per_byte = 1.0 / args.bandwidth + (1.0 / costs["pack_B_per_s"]) / (cores if fixed else 1.0)
+    halo = sum(26 * args.latency + b * g * per_byte for b in EXCHANGE_BYTES)
+    collectives = (args.allreduces * 2.0 * args.latency * math.log2(max(ranks, 2))
+                   + ranks * args.record_bytes / args.bandwidth)
+    buckets = (n + g) / args.particles_per_bucket if fixed else n * ranks / \
+        args.particles_per_bucket
+    grid = costs["t_g_s_per_bucket"] * buckets
+    total = compute + decomposition + halo + collectives + grid
+    return {"ranks": ranks, "particles": n * ranks, "ghosts_per_rank": g,
+            "compute_s": compute, "decomposition_s": decomposition, "halo_s": halo,
+            "collectives_s": collectives, "global_grid_s": grid, "total_s": total}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--scaling", type=Path, default=SCALING)
+    p.add_argument("--cores", type=int, default=16, help="cores per rank (FX10 node: 16)")
+    p.add_argument("--thread-efficiency", type=float, default=0.9)
+    p.add_argument("--latency", type=float, default=2e-6, help="network latency a, s")
+    p.add_argument("--bandwidth", type=float, default=5e9, help="network bandwidth B, B/s")
+    p.add_argument("--halo-width", type=float, default=2.2,
+                   help="halo thickness in l0: the list radius (seed re = 2.0 l0, skin 0.1)")
+    p.add_argument("--allreduces", type=int, default=4)
+    p.add_argument("--record-bytes", type=int, default=200,
+                   help="bytes per rank of the checks' allgather")
+    p.add_argument("--particles-per-bucket", type=float, default=10.0)
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    args = p.parse_args(argv)
+    if not args.scaling.exists():
+        print(f"mps_cost_model: {args.scaling} not found: run benchmarks/mps_scaling.py "
+              "first", file=sys.stderr)
+        return 2
+    scaling = json.loads(args.scaling.read_text())
+    costs = measured(scaling)
+    costs["t_g_s_per_bucket"] = grid_pass_cost()
+    scenarios = {}
+    for name, fixed in (("as_built", False), ("threaded_decomposition_local_owner_map", True)):
+        rows = [predict(SEED_PER_NODE, r, costs, args, fixed) for r in SEED_NODES]
+        for row in rows:
+            row["efficiency"] = rows[0]["total_s"] / row["total_s"]
+            row["seed_s"] = SEED_TIMES.get(row["ranks"])
+        scenarios[name] = rows
+    result = {"benchmark": "mps_cost_model", "started": datetime.now(UTC).isoformat(
+        timespec="seconds"), "command": " ".join(["python", "benchmarks/mps_cost_model.py",
+                                                  *(argv if argv is not None else
+                                                    sys.argv[1:])]),
+              "assumptions": {k: v for k, v in vars(args).items() if k not in ("out",
+                                                                            "scaling")},
+              "exchange_bytes_per_ghost": EXCHANGE_BYTES,
+              "measured": costs, "scaling_started": scaling.get("started"),
+              "scenarios": scenarios}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result, indent=2) + "\n")
+    tmp.replace(args.out)
+    for name, rows in scenarios.items():
+        print(f"{name}\nnodes  particles        compute  decomp   halo     collect  grid"
+              "     total   eff", file=sys.stderr)
+        for r in rows:
+            print(f"{r['ranks']:5d}  {r['particles']:15,d}  {r['compute_s']:.3f}    "
+                  f"{r['decomposition_s']:.3f}    {r['halo_s']:.4f}   "
+                  f"{r['collectives_s']:.4f}   {r['global_grid_s']:.3f}    "
+                  f"{r['total_s']:.3f}   {r['efficiency']:.2f}", file=sys.stderr)
+    print(f"mps_cost_model: -> {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
