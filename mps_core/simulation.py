@@ -61,7 +61,114 @@ class InstabilityError(RuntimeError):
         super().__init__(f"instability at step {step}, t = {time:.6g} s{where}{at}: {reason}")
 
 
-class Simulation:
+class StepLoop:
+    """The phases of one step in their order (the module docstring), shared by the serial
+    :class:`Simulation` and the distributed
+    :class:`~mps_core.parallel.driver.ParallelSimulation`. A driver provides the state
+    (``params``, ``particles``, ``scheme``, ``timers``, ``time``, ``step_count``, ``dt``,
+    ``dt_limit``, ``_state``), the list rebuild (``_need_rebuild``, ``_rebuild``), the
+    checks (``_check``), and the hooks below, which are no-ops in a serial run; the
+    distributed driver refreshes the ghosts and decides dt and the rebuilds over the
+    ranks."""
+
+    def _global_max(self, value: float) -> float:
+        """The largest of ``value`` over the ranks (serial: itself)."""
+        return value
+
+    def _refresh(self, particles: Particles, names) -> None:
+        """Refresh the ghost rows of the named arrays (serial: no ghosts)."""
+
+    def _nested_s(self) -> float:
+        """Seconds of the timers that run inside a phase (halo refreshes, decomposition),
+        which the phase's own timer leaves out (serial: none)."""
+        return 0.0
+
+    def _add_collisions(self, hits: int) -> None:
+        self.collisions += hits
+
+    def step(self, max_dt: float | None = None) -> float:
+        """Advance one step (no longer than ``max_dt``); returns the dt taken (collective
+        in a distributed run)."""
+        p = self.params
+        pt = self.particles
+        timers = self.timers
+        clock = _time.perf_counter
+
+        t0, nested = clock(), self._nested_s()
+        if self._state is None or p.rebuild == "step" or self._need_rebuild():
+            self._rebuild()
+        st = self._state
+        t1 = clock()
+        timers["neighbour"] += t1 - t0 - (self._nested_s() - nested)
+
+        vloc, _ = sk.max_speed(pt.v, st.moving)
+        vmax = self._global_max(float(vloc) if np.isfinite(vloc) else np.inf)
+        if not np.isfinite(vmax):
+            self._check(phase="start of step")
+        dt, self.dt_limit = stable_dt(p, vmax, self.scheme.explicit)
+        if max_dt is not None and max_dt < 2.0 * dt:
+            # land on the end time in one or two equal steps, never a sliver of a step
+            # (a sliver would blow up the SI-MPS density term ρ/dt² and its velocity kick)
+            parts = 1 if max_dt <= dt else 2
+            dt, self.dt_limit = float(max_dt) / parts, "end time"
+        t2 = clock()
+        timers["other"] += t2 - t1
+
+        self.scheme.viscosity_and_gravity(pt, st, dt, self.time)
+        t3 = clock()
+        timers["viscosity"] += t3 - t2
+        self._refresh(pt, ("x", "v"))  # u*, r* of the ghosts
+        t4 = clock()
+
+        if p.collision:  # its scratch is the scheme's vector work array (free until the
+            # pressure gradient fills it)
+            work = self.scheme._vector_work(pt.size, pt.dim)
+            self._add_collisions(collide(pt, st.start, st.index, p.collision_distance * p.l0,
+                                         p.restitution, dt, work))
+        t5, nested = clock(), self._nested_s()
+        timers["collision"] += t5 - t4
+
+        if self._need_rebuild():
+            st = None  # let the old lists go before the new ones are allocated
+            self._rebuild()
+            st = self._state
+        elif p.collision:
+            self._refresh(pt, ("x", "v"))  # the collisions moved owned rows
+        t6 = clock()
+        timers["neighbour"] += t6 - t5 - (self._nested_s() - nested)
+
+        nested = self._nested_s()
+        self.scheme.pressure(pt, st, dt)
+        t7 = clock()
+        timers["pressure"] += t7 - t6 - (self._nested_s() - nested)
+
+        nested = self._nested_s()
+        self.scheme.pressure_gradient(pt, st, dt)
+        t8 = clock()
+        timers["pressure_gradient"] += t8 - t7 - (self._nested_s() - nested)
+        self._refresh(pt, ("x", "v"))  # u^{k+1}, r^{k+1}: the next step's viscosity reads them
+        t9 = clock()
+
+        self.time += dt
+        self.step_count += 1
+        self.dt = dt
+        self._check()
+        timers["other"] += clock() - t9
+        return dt
+
+    def run(self, t_end: float, callback: Callable | None = None, every: int = 1):
+        """Step until ``time`` reaches ``t_end`` (the last step lands on it). ``callback``
+        (called with the driver) runs every ``every`` steps; a truthy return value stops
+        the run (in a distributed run it must return the same on every rank)."""
+        eps = 1e-12 * max(1.0, abs(t_end))
+        while self.time < t_end - eps:
+            self.step(max_dt=t_end - self.time)
+            if callback is not None and self.step_count % every == 0 and callback(self):
+                break
+        return self
+
+
+class Simulation(StepLoop):
     """MPS run of ``particles`` with ``params``; ``scheme`` (name or :class:`Scheme`)
     defaults to ``params.scheme``.
 
@@ -168,78 +275,6 @@ class Simulation:
         disp = sk.max_displacement(self.particles.x, self.particles.extra["x_build"],
                                    st.moving)
         return disp > 0.5 * p.skin * p.re_max
-
-    # one step ---------------------------------------------------------------------------
-    def step(self, max_dt: float | None = None) -> float:
-        """Advance one step (no longer than ``max_dt``); returns the dt taken."""
-        p = self.params
-        pt = self.particles
-        timers = self.timers
-        clock = _time.perf_counter
-
-        t0 = clock()
-        if self._state is None or p.rebuild == "step" or self._need_rebuild():
-            self._rebuild()
-        st = self._state
-        t1 = clock()
-        timers["neighbour"] += t1 - t0
-
-        vmax, _ = sk.max_speed(pt.v, st.moving)
-        if not np.isfinite(vmax):
-            self._check(phase="start of step")
-        dt, self.dt_limit = stable_dt(p, vmax, self.scheme.explicit)
-        if max_dt is not None and max_dt < 2.0 * dt:
-            # land on the end time in one or two equal steps, never a sliver of a step
-            # (a sliver would blow up the SI-MPS density term ρ/dt² and its velocity kick)
-            parts = 1 if max_dt <= dt else 2
-            dt, self.dt_limit = float(max_dt) / parts, "end time"
-        t2 = clock()
-        timers["other"] += t2 - t1
-
-        self.scheme.viscosity_and_gravity(pt, st, dt, self.time)
-        t3 = clock()
-        timers["viscosity"] += t3 - t2
-
-        if p.collision:  # its scratch is the scheme's vector work array (free until the
-            # pressure gradient fills it)
-            work = self.scheme._vector_work(pt.size, pt.dim)
-            self.collisions += collide(pt, st.start, st.index, p.collision_distance * p.l0,
-                                       p.restitution, dt, work)
-        t4 = clock()
-        timers["collision"] += t4 - t3
-
-        if self._need_rebuild():
-            st = None
-            self._rebuild()
-            st = self._state
-        t5 = clock()
-        timers["neighbour"] += t5 - t4
-
-        self.scheme.pressure(pt, st, dt)
-        t6 = clock()
-        timers["pressure"] += t6 - t5
-
-        self.scheme.pressure_gradient(pt, st, dt)
-        t7 = clock()
-        timers["pressure_gradient"] += t7 - t6
-
-        self.time += dt
-        self.step_count += 1
-        self.dt = dt
-        self._check()
-        timers["other"] += clock() - t7
-        return dt
-
-    def run(self, t_end: float, callback: Callable[[Simulation], object] | None = None,
-            every: int = 1) -> Simulation:
-        """Step until ``time`` reaches ``t_end`` (the last step lands on it). ``callback(sim)``
-        runs every ``every`` steps; a truthy return value stops the run."""
-        eps = 1e-12 * max(1.0, abs(t_end))
-        while self.time < t_end - eps:
-            self.step(max_dt=t_end - self.time)
-            if callback is not None and self.step_count % every == 0 and callback(self):
-                break
-        return self
 
     # checks -----------------------------------------------------------------------------
     def _fail(self, reason: str, i: int = -1):

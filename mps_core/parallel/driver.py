@@ -47,7 +47,6 @@ from collections.abc import Callable
 import numpy as np
 
 from mps_core import jit
-from mps_core.collision import collide
 from mps_core.neighbours import BucketGrid, build_direct, build_indirect
 from mps_core.parallel.comm import allreduce, allreduce_max, allreduce_sum, get_comm
 from mps_core.parallel.domain import Decomposition
@@ -56,8 +55,8 @@ from mps_core.parallel.ppe import DistributedSIMPS
 from mps_core.particles import FIELDS, FLUID, KIND_NAMES, Particles
 from mps_core.schemes import SIMPS, Scheme, StepState, get_scheme
 from mps_core.schemes import kernels as sk
-from mps_core.simulation import PHASES, InstabilityError
-from mps_core.timestep import check_fixed_dt, stable_dt
+from mps_core.simulation import PHASES, InstabilityError, StepLoop
+from mps_core.timestep import check_fixed_dt
 
 #: phases of the parallel step: those of Simulation, plus the halo refreshes between
 #: rebuilds and the decomposition (migration, balancing, halo tables, full ghost exchange)
@@ -198,7 +197,7 @@ def kind_cost(weights: dict[str, int]) -> Callable[[Particles], np.ndarray]:
     return cost
 
 
-class ParallelSimulation:
+class ParallelSimulation(StepLoop):
     """MPS run of ``particles`` over the ranks of ``comm`` (default ``MPI.COMM_WORLD``).
 
     ``particles`` is the whole particle set on every rank (``replicated=True``, e.g. a case
@@ -261,7 +260,6 @@ class ParallelSimulation:
         self._distributed = False
         self._state: StepState | None = None
         self._owned_idx = np.arange(self.particles.size)
-        self._work = np.zeros((0, params.dim))
         self.counts = self._kind_counts()
         self._check(phase="initial state")
 
@@ -349,12 +347,21 @@ class ParallelSimulation:
         counts["total"] = sum(counts.values())
         return counts
 
-    # communication ------------------------------------------------------------------------
+    # the hooks of the step (StepLoop) -----------------------------------------------------
     def _refresh(self, particles: Particles, names) -> None:
-        """Halo refresh of the named arrays (the scheme's hook and the driver's)."""
+        """Halo refresh of the named arrays (the scheme's hook and the step's)."""
         t0 = _time.perf_counter()
         self.dec.exchange_fields(particles, tuple(names))
         self.timers["halo"] += _time.perf_counter() - t0
+
+    def _global_max(self, value: float) -> float:
+        return float(allreduce_max(np.array([value]), self.comm)[0])
+
+    def _nested_s(self) -> float:
+        return self.timers["halo"] + self.timers["decomposition"]
+
+    def _add_collisions(self, hits: int) -> None:
+        self._collisions_local += hits  # summed over the ranks by the next check
 
     # neighbour lists ----------------------------------------------------------------------
     def _rebuild(self, at_build: bool = False) -> None:
@@ -406,7 +413,6 @@ class ParallelSimulation:
         self._state = st
         if not at_build:
             self.rebuilds += 1
-        self.timers["neighbour"] += _time.perf_counter() - t1
 
     def _need_rebuild(self) -> bool:
         """Any rank's largest displacement since the build over skin re / 2 (collective)."""
@@ -418,84 +424,6 @@ class ParallelSimulation:
                                    st.moving)
         disp = float(allreduce_max(np.array([disp]), self.comm)[0])
         return disp > 0.5 * p.skin * p.re_max
-
-    # one step ---------------------------------------------------------------------------
-    def step(self, max_dt: float | None = None) -> float:
-        """Advance one step (no longer than ``max_dt``); returns the dt taken (collective)."""
-        p = self.params
-        pt = self.particles
-        timers = self.timers
-        clock = _time.perf_counter
-
-        if self._state is None or p.rebuild == "step" or self._need_rebuild():
-            self._rebuild()
-        st = self._state
-        t1 = clock()
-
-        vloc, _ = sk.max_speed(pt.v, st.moving)
-        vloc = float(vloc) if np.isfinite(vloc) else np.inf
-        vmax = float(allreduce_max(np.array([vloc]), self.comm)[0])
-        if not np.isfinite(vmax):
-            self._check(phase="start of step")
-        dt, self.dt_limit = stable_dt(p, vmax, self.scheme.explicit)
-        if max_dt is not None and max_dt < 2.0 * dt:
-            # as Simulation.step: land on the end time in one or two equal steps
-            parts = 1 if max_dt <= dt else 2
-            dt, self.dt_limit = float(max_dt) / parts, "end time"
-        t2 = clock()
-        timers["other"] += t2 - t1
-
-        self.scheme.viscosity_and_gravity(pt, st, dt, self.time)
-        t3 = clock()
-        timers["viscosity"] += t3 - t2
-        self._refresh(pt, ("x", "v"))  # u*, r* of the ghosts
-        t4 = clock()
-
-        if p.collision:
-            if self._work.shape != pt.v.shape:
-                self._work = np.zeros_like(pt.v)
-            self._collisions_local += collide(pt, st.start, st.index,
-                                              p.collision_distance * p.l0, p.restitution,
-                                              dt, self._work)
-        t5 = clock()
-        timers["collision"] += t5 - t4
-
-        if self._need_rebuild():
-            self._rebuild()
-            st = self._state
-        elif p.collision:
-            self._refresh(pt, ("x", "v"))  # the collisions moved owned rows
-        t6 = clock()
-
-        halo0 = timers["halo"]
-        self.scheme.pressure(pt, st, dt)
-        t7 = clock()
-        timers["pressure"] += t7 - t6 - (timers["halo"] - halo0)
-
-        halo0 = timers["halo"]
-        self.scheme.pressure_gradient(pt, st, dt)
-        t8 = clock()
-        timers["pressure_gradient"] += t8 - t7 - (timers["halo"] - halo0)
-        self._refresh(pt, ("x", "v"))  # u^{k+1}, r^{k+1}: the next step's viscosity reads them
-        t9 = clock()
-
-        self.time += dt
-        self.step_count += 1
-        self.dt = dt
-        self._check()
-        timers["other"] += clock() - t9
-        return dt
-
-    def run(self, t_end: float, callback: Callable[[ParallelSimulation], object] | None = None,
-            every: int = 1) -> ParallelSimulation:
-        """Step until ``time`` reaches ``t_end`` (as :meth:`Simulation.run`; a callback
-        that stops the run must return the same on every rank)."""
-        eps = 1e-12 * max(1.0, abs(t_end))
-        while self.time < t_end - eps:
-            self.step(max_dt=t_end - self.time)
-            if callback is not None and self.step_count % every == 0 and callback(self):
-                break
-        return self
 
     # checks -----------------------------------------------------------------------------
     def _check(self, phase: str = "") -> None:
