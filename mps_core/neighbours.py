@@ -129,36 +129,46 @@ SLABS = 4
 
 
 @njit(inline="always", **SERIAL)
-def x_key(v, lo, side, nx):
-    """Order key along x: bucket column * SLABS + slab within the bucket, each clamped to
-    the grid (the bucket column is :func:`bucket_of`'s); non-decreasing in v."""
-    c = min(max(int(math.floor((v - lo) / side)), 0), nx - 1)
-    q = min(max(int(math.floor(((v - lo) - c * side) * SLABS / side)), 0), SLABS - 1)
-    return c * SLABS + q
+def x_key(v, lo, per_slab, nkeys):
+    """Order key along x: the x slab of width side/SLABS, floor((v - lo) SLABS / side)
+    (``per_slab`` = SLABS / side), clamped to the grid's ``nkeys`` = nx SLABS slabs;
+    non-decreasing in v, and key // SLABS is the bucket column of :func:`bucket_of` (up to
+    the rounding of a product against a quotient, which :func:`slab_counter` absorbs)."""
+    return min(max(int(math.floor((v - lo) * per_slab)), 0), nkeys - 1)
 
 
 @njit(**PARALLEL)
-def x_keys(x, lo, side, nx, out):
+def x_keys(x, lo, per_slab, nkeys, out):
     """out[i] = :func:`x_key` of particle i."""
     for i in prange(x.shape[0]):
-        out[i] = x_key(x[i, 0], lo, side, nx)
+        out[i] = x_key(x[i, 0], lo, per_slab, nkeys)
 
 
-@njit(inline="always", **SERIAL)
-def _first_key_at_least(keys, a, e, key):
-    """First j in [a, e) with keys[j] >= ``key`` (the run is sorted by key)."""
-    while a < e:
-        mid = (a + e) >> 1
-        if keys[mid] < key:
-            a = mid + 1
-        else:
-            e = mid
-    return a
+def grid_keys(x: np.ndarray, grid: BucketGrid, out: np.ndarray) -> None:
+    """:func:`x_keys` on the grid's slabs."""
+    x_keys(x, float(grid.lo[0]), SLABS / float(grid.side), int(grid.shape[0]) * SLABS, out)
 
 
-#: runs shorter than this are scanned whole: two binary searches cost more than the
-#: candidates they save (re = 2.1 l0: runs of ~36, a 2x slower build when trimmed)
-TRIM_MIN_RUN = 96
+@njit(**SERIAL)
+def _slab_counts(bucket, keys, nx, out):
+    """out[b SLABS + q + 1] += 1 for every particle in slab q of bucket b."""
+    for i in range(bucket.shape[0]):
+        b = bucket[i]
+        # the slab within the bucket; clamped as the sort placed it should the key's column
+        # ever differ from the bucket's by rounding (the same floor formula gives both)
+        q = min(max(keys[i] - (b % nx) * SLABS, 0), SLABS - 1)
+        out[b * SLABS + q + 1] += 1
+
+
+def slab_counter(bucket: np.ndarray, keys: np.ndarray, grid: BucketGrid) -> np.ndarray:
+    """The seed's ``counter`` at slab resolution: ``slabs[b SLABS + q]`` is the first row of
+    slab q of bucket b in the :func:`bucket_order` order (``nbuckets SLABS + 1`` entries).
+    Along a (y, z) row of buckets the slabs are numbered consecutively, slab id = row
+    SLABS + :func:`x_key`, so any x range of a row is one contiguous run of particles."""
+    out = np.zeros(grid.count * SLABS + 1, dtype=np.int64)
+    _slab_counts(bucket, keys, int(grid.shape[0]), out)
+    np.cumsum(out, out=out)
+    return out
 
 
 @njit(inline="always", **SERIAL)
@@ -169,22 +179,25 @@ def _slab_gap(v, lo, side, c):
 
 
 @njit(**FAST)
-def _scan_direct(x, bucket, counter, shape, lo, side, radius2, trim, keys, rows, start,
+def _scan_direct(x, bucket, counter, shape, lo, side, radius2, trim, slabs, rows, start,
                  index, fill, dims):
     """Count (fill=False) or write (fill=True) neighbours of bucket-sorted particles.
 
     Buckets are numbered x-fastest, so the three buckets bx-1..bx+1 of a (y, z) row hold
     one contiguous run of particles ``counter[b(bx-1)] .. counter[b(bx+1) + 1]``: 3^(d-1)
     runs per particle. With ``trim`` (particles ordered by :func:`x_key`, the x slab of
-    width side/SLABS, within each bucket (:func:`bucket_order`), so every run is sorted by
-    key) a run is cut by binary search to the slabs that meet |x_j - x_i| <= h, the half
-    chord of the search sphere over the row's (y, z) slab, h² = R² - gap_y² - gap_z²:
-    about half the candidates go. The count is branch-free; the fill writes every candidate into a
+    width side/SLABS, within each bucket (:func:`bucket_order`), and ``slabs`` from
+    :func:`slab_counter`) a run is cut, by two lookups, to the slabs that meet
+    |x_j - x_i| <= h, the half chord of the search sphere over the row's (y, z) slab,
+    h² = R² - gap_y² - gap_z²: a row the sphere misses is skipped, and about 40 % of the
+    candidates go (re = 2.1 l0). The count is branch-free; the fill writes every candidate into a
     per-block scratch buffer and advances only past the hits, then copies them out.
     ``rows`` (empty: every row) masks the rows to list; the others stay empty."""
     d = len(dims)
     n = x.shape[0]
     rz = 1 if d == 3 else 0
+    per_slab = SLABS / side
+    nkeys = shape[0] * SLABS
     nblocks = (n + _BLOCK - 1) // _BLOCK
     for blk in prange(nblocks):
         scratch = np.empty(_SCRATCH if fill else 0, dtype=np.int32)
@@ -199,18 +212,19 @@ def _scan_direct(x, bucket, counter, shape, lo, side, radius2, trim, keys, rows,
                 gz = _slab_gap(x[i, 2], lo[2], side, cz) if d == 3 else 0.0
                 for cy in range(max(by - 1, 0), min(by + 1, shape[1] - 1) + 1):
                     row = shape[0] * (cy + shape[1] * cz)
-                    a = counter[row + lo_x]
-                    e = counter[row + hi_x + 1]
-                    if trim and e - a >= TRIM_MIN_RUN:
+                    if trim:
                         gy = _slab_gap(x[i, 1], lo[1], side, cy)
                         h2 = radius2 - gy * gy - gz * gz
                         if h2 <= 0.0:
                             continue
                         h = math.sqrt(h2)
-                        k0 = x_key(x[i, 0] - h, lo[0], side, shape[0])
-                        k1 = x_key(x[i, 0] + h, lo[0], side, shape[0])
-                        a = _first_key_at_least(keys, a, e, k0)
-                        e = _first_key_at_least(keys, a, e, k1 + 1)
+                        k0 = x_key(x[i, 0] - h, lo[0], per_slab, nkeys)
+                        k1 = x_key(x[i, 0] + h, lo[0], per_slab, nkeys)
+                        a = slabs[row * SLABS + k0]
+                        e = slabs[row * SLABS + k1 + 1]
+                    else:
+                        a = counter[row + lo_x]
+                        e = counter[row + hi_x + 1]
                     if fill:
                         if m + e - a > scratch.size:
                             grown = np.empty(2 * (m + e - a), dtype=np.int32)
@@ -258,7 +272,7 @@ def bucket_order(x: np.ndarray, bucket: np.ndarray, grid: BucketGrid):
     z and cost 28 % of the E-MPS step on 1.3 M particles)."""
     order, counter = counting_sort(bucket, grid.count)
     key = np.empty(x.shape[0], dtype=np.int64)
-    x_keys(x, float(grid.lo[0]), float(grid.side), int(grid.shape[0]), key)
+    grid_keys(x, grid, key)
     sort_within_buckets(key, order, counter)
     return order, counter
 
@@ -338,13 +352,15 @@ def build_direct(x: np.ndarray, grid: BucketGrid, radius: float,
     d = (0,) * x.shape[1]
     lo = np.zeros(3)
     lo[: x.shape[1]] = grid.lo
-    # keys only where some run can be long enough to be cut (3 buckets of the fullest)
-    trim = bool(trim) and n > 0 and 3 * int(np.diff(counter).max()) >= TRIM_MIN_RUN
-    keys = np.empty(n if trim else 0, dtype=np.int32)
-    if trim:  # the order key of every particle, once (the searches read it)
-        x_keys(x, float(grid.lo[0]), float(grid.side), int(grid.shape[0]), keys)
-    args = (x, bucket, counter, grid.shape, lo, float(grid.side), radius * radius, trim, keys,
-            rows)
+    trim = bool(trim) and n > 0
+    slabs = np.zeros(0, dtype=np.int64)
+    if trim:  # the slab of every particle, once, and the first row of every slab
+        keys = np.empty(n, dtype=np.int64)
+        grid_keys(x, grid, keys)
+        slabs = slab_counter(bucket, keys, grid)
+        del keys
+    args = (x, bucket, counter, grid.shape, lo, float(grid.side), radius * radius, trim,
+            slabs, rows)
     _scan_direct(*args, start, dummy, False, d)
     np.cumsum(start, out=start)
     total = int(start[-1])
