@@ -171,6 +171,10 @@ def slab_counter(bucket: np.ndarray, keys: np.ndarray, grid: BucketGrid) -> np.n
     return out
 
 
+#: runs shorter than this are scanned whole (see build_direct)
+TRIM_MIN_RUN = 96
+
+
 @njit(inline="always", **SERIAL)
 def _slab_gap(v, lo, side, c):
     """Distance from coordinate v to the slab [lo + c side, lo + (c + 1) side]."""
@@ -352,7 +356,10 @@ def build_direct(x: np.ndarray, grid: BucketGrid, radius: float,
     d = (0,) * x.shape[1]
     lo = np.zeros(3)
     lo[: x.shape[1]] = grid.lo
-    trim = bool(trim) and n > 0
+    # trimmed only where some run is long enough to pay for the chord and the slab counter
+    # (3 buckets of the fullest): at re = 2.1 l0 (runs of ~36) the untrimmed scan is as
+    # fast and 30 B per particle lighter; at re = 4.1 l0 the trim is 1.5x faster
+    trim = bool(trim) and n > 0 and 3 * int(np.diff(counter).max()) >= TRIM_MIN_RUN
     slabs = np.zeros(0, dtype=np.int64)
     if trim:  # the slab of every particle, once, and the first row of every slab
         keys = np.empty(n, dtype=np.int64)
