@@ -81,7 +81,7 @@ def counting_sort(bucket, nbuckets):
     for b in range(nbuckets):
         counter[b + 1] += counter[b]
     fill = counter[:-1].copy()
-    order = np.empty(n, dtype=np.int64)
+    order = np.empty(n, dtype=np.int32)  # rows are int32, as the list's indices
     for i in range(n):
         b = bucket[i]
         order[fill[b]] = i
@@ -274,11 +274,22 @@ def bucket_order(x: np.ndarray, bucket: np.ndarray, grid: BucketGrid):
     can trim its runs (``trim=True``). Slabs, not x itself, keep the previous order inside
     a slab and with it the memory locality of the lattice (an exact x sort scrambles y and
     z and cost 28 % of the E-MPS step on 1.3 M particles)."""
+    if x.shape[0] >= 2**31:
+        raise ValueError(f"{x.shape[0]} particles on one rank: at most 2^31 - 1 (int32 rows)")
     order, counter = counting_sort(bucket, grid.count)
-    key = np.empty(x.shape[0], dtype=np.int64)
+    key = np.empty(x.shape[0], dtype=np.int32)
     grid_keys(x, grid, key)
     sort_within_buckets(key, order, counter)
     return order, counter
+
+
+@njit(**SERIAL)
+def sorted_buckets(counter, out):
+    """out[counter[b]:counter[b + 1]] = b: the bucket of every row after the counting sort
+    (what ``bucket[order]`` gives, written into an array that is free again)."""
+    for b in range(counter.size - 1):
+        for q in range(counter[b], counter[b + 1]):
+            out[q] = b
 
 
 @njit(**PARALLEL)
@@ -428,16 +439,19 @@ class NeighbourSearch:
     def update(self, particles) -> NeighbourList:
         """Bucket the particles (reordering them in 'direct' mode) and build the list."""
         x = particles.x
-        bucket = np.empty(x.shape[0], dtype=np.int64)
+        n = x.shape[0]
+        # the last update's bucket array is written over: one n-sized bucket array in all
+        bucket = self.bucket if self.bucket.shape == (n,) else np.empty(n, dtype=np.int64)
+        self.bucket = bucket
         self.outside = int(bucket_of(x, self.grid.lo, self.grid.side, self.grid.shape, bucket))
         if self.mode == "direct":
             order, counter = bucket_order(x, bucket, self.grid)
             particles.permute(order)
-            self.bucket = np.ascontiguousarray(bucket[order])
+            del order
+            sorted_buckets(counter, bucket)
             # a particle outside the grid sits in an edge bucket that does not contain it:
             # the slab geometry of the trim would not hold, so every run is scanned whole
             spare, self._spare = self._spare, None
             return build_direct(particles.x, self.grid, self.radius, self.bucket, counter,
                                 trim=self.outside == 0, reuse=spare)
-        self.bucket = bucket
         return build_indirect(x, self.grid, self.radius, bucket)

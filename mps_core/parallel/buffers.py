@@ -12,7 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit, prange
 
+from mps_core.jit import PARALLEL
 from mps_core.parallel.comm import SerialComm
 from mps_core.particles import FIELDS, Particles
 
@@ -105,6 +107,51 @@ def unpack(buf: np.ndarray, layout: Layout) -> dict[str, np.ndarray]:
     return out
 
 
+@njit(**PARALLEL)
+def gather_rows(src, index, out, offset):
+    """out[q, offset:offset + w] = src[index[q], :] (src (n, w)): a float column packed
+    straight into the message, no temporary."""
+    w = src.shape[1]
+    for q in prange(index.size):
+        r = index[q]
+        for k in range(w):
+            out[q, offset + k] = src[r, k]
+
+
+@njit(**PARALLEL)
+def scatter_rows(buf, offset, dst, index):
+    """dst[index[q], :] = buf[q, offset:offset + w] (dst (n, w)): a received float column
+    written straight into the ghost rows."""
+    w = dst.shape[1]
+    for q in prange(index.size):
+        r = index[q]
+        for k in range(w):
+            dst[r, k] = buf[q, offset + k]
+
+
+def float_columns(arrays: list[np.ndarray]) -> list[np.ndarray] | None:
+    """2-D views ``(n, w)`` of C-contiguous float64 arrays, or None if any array is not one
+    (then the byte-packing path is taken)."""
+    views = []
+    for a in arrays:
+        if a.dtype != np.float64 or not a.flags.c_contiguous or a.ndim not in (1, 2):
+            return None
+        views.append(a.reshape(a.shape[0], 1 if a.ndim == 1 else a.shape[1]))
+    return views
+
+
+_ROW_TYPES: dict[int, object] = {}
+
+
+def _row_type(width: int):
+    """The committed MPI contiguous type of ``width`` bytes (made once per width)."""
+    if width not in _ROW_TYPES:
+        from mpi4py import MPI
+
+        _ROW_TYPES[width] = MPI.BYTE.Create_contiguous(width).Commit()
+    return _ROW_TYPES[width]
+
+
 def alltoallv_rows(comm, send: np.ndarray, send_counts: np.ndarray,
                    recv_counts: np.ndarray, width: int) -> np.ndarray:
     """Exchange packed rows: ``send`` holds ``send_counts[r]`` rows for rank r in rank order;
@@ -121,13 +168,8 @@ def alltoallv_rows(comm, send: np.ndarray, send_counts: np.ndarray,
     if isinstance(comm, SerialComm):
         comm.Alltoallv([send, (sc, sd)], [recv, (rc, rd)])
         return recv
-    from mpi4py import MPI
-
-    row = MPI.BYTE.Create_contiguous(width).Commit()
-    try:
-        comm.Alltoallv([send, (sc, sd), row], [recv, (rc, rd), row])
-    finally:
-        row.Free()
+    row = _row_type(width)
+    comm.Alltoallv([send, (sc, sd), row], [recv, (rc, rd), row])
     return recv
 
 

@@ -242,6 +242,7 @@ class ParallelSimulation(StepLoop):
         self.cost = load_model(cost, self.comm)
         self._busy_mark = 0.0  # kernel seconds at the last load calibration
         self._busy_step = 0  # and its step
+        self._balance_check = False  # check the first partition on the first list's loads
         self.particles = share_of(particles, self.rank, self.size) if replicated else particles
         if self._track_build:
             self.particles.extra.setdefault("x_build", self.particles.x.copy())
@@ -383,7 +384,12 @@ class ParallelSimulation(StepLoop):
         self.dec.rebuild(pt, sort=True)
         if self._distributed and self.dec.balance is not before:
             self.migrated += int(self.dec.balance.moved)
-        self._distributed = True  # the first rebuild distributes the starting shares
+        # the first rebuild distributes the starting shares, partitioned on guessed loads:
+        # the next step checks the loads of the list just built (a skin may keep the list,
+        # and with it that partition, for hundreds of steps)
+        self._balance_check = not self._distributed and isinstance(self.cost, PairLoad) \
+            and self.size > 1
+        self._distributed = True
         self._owned_idx = np.flatnonzero(self.dec.owned)
         t1 = _time.perf_counter()
         self.timers["decomposition"] += t1 - t0
@@ -417,6 +423,11 @@ class ParallelSimulation(StepLoop):
     def _need_rebuild(self) -> bool:
         """Any rank's largest displacement since the build over skin re / 2 (collective)."""
         p = self.params
+        if self._balance_check:
+            self._balance_check = False
+            load = np.array(self.comm.allgather(int(self.cost.load.sum())), dtype=float)
+            if load.sum() > 0 and load.max() / load.mean() - 1.0 > self.threshold:
+                return True  # the rebuild rebalances on the measured loads
         if p.skin == 0.0:
             return False
         st = self._state

@@ -38,10 +38,13 @@ from mps_core.parallel.buffers import (
     all_names,
     alltoallv_rows,
     empty_like_layout,
+    float_columns,
+    gather_rows,
     get_array,
     layout_of,
     pack,
     row_bytes,
+    scatter_rows,
     set_array,
     unpack,
 )
@@ -310,6 +313,10 @@ class HaloExchanger:
             if get_array(particles, name).shape[0] != particles.size:
                 raise ValueError(f"{name!r} has {get_array(particles, name).shape[0]} rows "
                                  f"for {particles.size} local particles")
+        columns = float_columns([get_array(particles, name) for name in names])
+        if columns is not None:  # the refreshes of a step: x, v, p, n (float64)
+            self._refresh_floats(columns)
+            return
         ghosts = self._send_recv(particles, self._layout(particles, names))
         rows = self._ghost_rows
         contiguous = rows.size and rows[-1] - rows[0] + 1 == rows.size and np.all(
@@ -320,6 +327,24 @@ class HaloExchanger:
                 target[rows[0]:rows[-1] + 1] = ghosts[name]
             else:
                 target[rows] = ghosts[name]
+
+    def _refresh_floats(self, columns: list[np.ndarray]) -> None:
+        """exchange_fields of float64 columns ``(n, w)``: packed by a gather kernel into
+        one (rows, sum w) message, received rows scattered into the ghost rows (every
+        rank takes this path for the same names: the arrays are the same on all)."""
+        plan = self._require_plan()
+        width = sum(c.shape[1] for c in columns)
+        send = np.empty((self._send_rows.size, width))
+        off = 0
+        for c in columns:
+            gather_rows(c, self._send_rows, send, off)
+            off += c.shape[1]
+        recv = alltoallv_rows(self.comm, send.view(np.uint8), plan.send_counts,
+                              self.recv_counts, 8 * width).view(np.float64)
+        off = 0
+        for c in columns:
+            scatter_rows(recv, off, c, self._ghost_rows)
+            off += c.shape[1]
 
     def permute(self, particles: Particles, order: np.ndarray) -> None:
         """Reorder the local rows (``new[i] = old[order[i]]``), particles and tables."""
