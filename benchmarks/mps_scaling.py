@@ -31,6 +31,7 @@ the results; the script refuses to start when it exceeds ``--max-load`` (default
 other work on the cores would be measured too.
 
     python benchmarks/mps_scaling.py                       # -> benchmarks/results/mps_scaling.json
+    python benchmarks/mps_scaling.py --repeats 1 --schemes emps      # one quick series
     python benchmarks/mps_scaling.py --ranks 1 2 4 --resolution 32 --steps 40
 """
 
@@ -189,19 +190,30 @@ def _run(nprocs: int, args: argparse.Namespace, breadth_cells: int, serial: bool
     return json.loads(lines[0][len("RESULT "):])
 
 
+def _median(args: argparse.Namespace, *spec) -> dict:
+    """The run of median seconds per step of ``--repeats`` runs of ``_run(*spec)`` (this
+    machine is shared: single runs vary by 10 %), with every repeat's time."""
+    runs = sorted((_run(spec[0], args, *spec[1:]) for _ in range(args.repeats)),
+                  key=lambda r: r["s_per_step"])
+    out = runs[len(runs) // 2]
+    out["s_per_step_repeats"] = [r["s_per_step"] for r in runs]
+    return out
+
+
 def _series(args: argparse.Namespace, scheme: str) -> dict:
-    """Serial baseline, ceiling, strong and weak series of one scheme."""
-    serial = _run(1, args, args.breadth_cells, True, scheme)
+    """Serial baseline, ceiling, strong and weak series of one scheme (each run the median
+    of ``--repeats``)."""
+    serial = _median(args, 1, args.breadth_cells, True, scheme)
     ceiling, strong, weak = [], [], []
     for r in args.ranks:
         if r > 1:
-            run = _run(r, args, args.breadth_cells, True, scheme)
+            run = _median(args, r, args.breadth_cells, True, scheme)
             run.update(ranks=r, efficiency=serial["s_per_step"] / run["s_per_step"])
             ceiling.append(run)
             print(f"{scheme} ceiling {r} independent serial runs: {run['s_per_step'] * 1e3:.1f}"
                   f" ms/step, efficiency {run['efficiency']:.2f}", file=sys.stderr)
     for r in args.ranks:
-        run = _run(r, args, args.breadth_cells, False, scheme)
+        run = _median(args, r, args.breadth_cells, False, scheme)
         run.update(ranks=r, speedup_vs_serial=serial["s_per_step"] / run["s_per_step"],
                    efficiency=serial["s_per_step"] / run["s_per_step"] / r)
         strong.append(run)
@@ -210,8 +222,9 @@ def _series(args: argparse.Namespace, scheme: str) -> dict:
               f"communication {run['share']['communication']:.1%}, compute imbalance "
               f"{run['compute_imbalance']:.1%}", file=sys.stderr)
     for r in args.ranks:
-        wide = serial if r == 1 else _run(1, args, args.breadth_cells * r, True, scheme)
-        run = dict(serial) if r == 1 else _run(r, args, args.breadth_cells * r, False, scheme)
+        wide = serial if r == 1 else _median(args, 1, args.breadth_cells * r, True, scheme)
+        run = dict(serial) if r == 1 else _median(args, r, args.breadth_cells * r, False,
+                                                  scheme)
         # the ideal time of the R-times wider channel on R ranks is its serial time / R
         # (its work is not exactly R times the narrow one's: the end walls do not widen)
         run.update(ranks=r, breadth_cells=args.breadth_cells * r,
@@ -238,6 +251,8 @@ def main(argv: list[str] | None = None) -> int:
                         "moves and the lists are rebuilt in the measured steps)")
     p.add_argument("--method", default="rcb", choices=["rcb", "sfc", "metis"])
     p.add_argument("--threshold", type=float, default=0.05)
+    p.add_argument("--repeats", type=int, default=3,
+                   help="runs of every configuration; the median is reported")
     p.add_argument("--schemes", nargs="+", default=["emps", "simps"],
                    choices=["emps", "simps"])
     p.add_argument("--scheme", default="emps", help=argparse.SUPPRESS)
@@ -266,6 +281,7 @@ def main(argv: list[str] | None = None) -> int:
                  "resolution": args.resolution, "breadth_cells": args.breadth_cells,
                  "rebuild": args.rebuild, "partition": args.method, "threshold": args.threshold},
         "threads_per_rank": args.threads, "steps": args.steps, "warmup": args.warmup,
+        "repeats": args.repeats,
         "machine": {"node": platform.node(), "cpus": os.cpu_count(),
                     "python": platform.python_version()},
         "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
