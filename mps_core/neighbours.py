@@ -81,7 +81,7 @@ def counting_sort(bucket, nbuckets):
     for b in range(nbuckets):
         counter[b + 1] += counter[b]
     fill = counter[:-1].copy()
-    order = np.empty(n, dtype=np.int32)  # rows are int32, as the list's indices
+    order = np.empty(n, dtype=np.int64)  # intp: numpy's take would cast int32 rows
     for i in range(n):
         b = bucket[i]
         order[fill[b]] = i
@@ -274,8 +274,6 @@ def bucket_order(x: np.ndarray, bucket: np.ndarray, grid: BucketGrid):
     can trim its runs (``trim=True``). Slabs, not x itself, keep the previous order inside
     a slab and with it the memory locality of the lattice (an exact x sort scrambles y and
     z and cost 28 % of the E-MPS step on 1.3 M particles)."""
-    if x.shape[0] >= 2**31:
-        raise ValueError(f"{x.shape[0]} particles on one rank: at most 2^31 - 1 (int32 rows)")
     order, counter = counting_sort(bucket, grid.count)
     key = np.empty(x.shape[0], dtype=np.int32)
     grid_keys(x, grid, key)
@@ -426,6 +424,9 @@ class NeighbourSearch:
         if mode not in ("direct", "indirect"):
             raise ValueError(f"neighbour mode must be 'direct' or 'indirect', got {mode!r}")
         self.grid = BucketGrid.covering(lo, hi, radius)
+        if self.grid.count >= 2**31:
+            raise ValueError(f"a bucket grid of {self.grid.count} buckets "
+                             f"({self.grid.shape.tolist()}): set a smaller domain box")
         self.radius = float(radius)
         self.mode = mode
         self.bucket = np.zeros(0, dtype=np.int64)
@@ -441,7 +442,8 @@ class NeighbourSearch:
         x = particles.x
         n = x.shape[0]
         # the last update's bucket array is written over: one n-sized bucket array in all
-        bucket = self.bucket if self.bucket.shape == (n,) else np.empty(n, dtype=np.int64)
+        # (int32: a bucket grid of 2^31 buckets would not fit one rank's memory anyway)
+        bucket = self.bucket if self.bucket.shape == (n,) else np.empty(n, dtype=np.int32)
         self.bucket = bucket
         self.outside = int(bucket_of(x, self.grid.lo, self.grid.side, self.grid.shape, bucket))
         if self.mode == "direct":

@@ -70,7 +70,7 @@ class StepState:
         keep = particles.kind != DUMMY
         ops = OperatorContext(x=particles.x, start=start, index=index, kind=particles.kind,
                               include=keep, **refs)
-        dummy_wall = np.empty(particles.size, dtype=np.int64)
+        dummy_wall = np.empty(particles.size, dtype=np.int32)  # rows: int32, as the list
         kernels.nearest_of_kind(particles.x, particles.kind, start, index, DUMMY, WALL,
                                 dummy_wall)
         return cls(moving=particles.kind == FLUID, has_pressure=keep, start=start,
