@@ -251,6 +251,91 @@ def _scan_direct(x, bucket, counter, shape, lo, side, radius2, trim, slabs, rows
 
 
 @njit(**PARALLEL)
+def _nearest_scan(x, kind, bucket, counter, shape, radius2, source_kind, target_kind, out):
+    """out[i] = the nearest particle of kind ``target_kind`` within the radius of every
+    particle of kind ``source_kind`` (-1: none, and for the other particles), by the row
+    runs of :func:`_scan_direct` in the same order (the first of equal distances: what
+    :func:`mps_core.schemes.kernels.nearest_of_kind` finds in the list)."""
+    n, d = x.shape
+    rz = 1 if d == 3 else 0
+    for i in prange(n):
+        out[i] = -1
+        if kind[i] != source_kind:
+            continue
+        bx, by, bz = _decompose(bucket[i], shape)
+        lo_x = max(bx - 1, 0)
+        hi_x = min(bx + 1, shape[0] - 1)
+        best = radius2
+        for cz in range(max(bz - rz, 0), min(bz + rz, shape[2] - 1) + 1):
+            for cy in range(max(by - 1, 0), min(by + 1, shape[1] - 1) + 1):
+                row = shape[0] * (cy + shape[1] * cz)
+                for j in range(counter[row + lo_x], counter[row + hi_x + 1]):
+                    if kind[j] == target_kind and j != i:
+                        r2 = dist2(x, i, j, d)
+                        if r2 < best:
+                            best = r2
+                            out[i] = j
+
+
+@njit(**PARALLEL)
+def _nearest_scan_indirect(x, kind, bucket, first, nxt, shape, radius2, source_kind,
+                           target_kind, out):
+    """:func:`_nearest_scan` walking the linked list of each bucket (the order of
+    :func:`_scan_indirect`)."""
+    n, d = x.shape
+    rz = 1 if d == 3 else 0
+    for i in prange(n):
+        out[i] = -1
+        if kind[i] != source_kind:
+            continue
+        bx, by, bz = _decompose(bucket[i], shape)
+        best = radius2
+        for oz in range(-rz, rz + 1):
+            cz = bz + oz
+            if cz < 0 or cz >= shape[2]:
+                continue
+            for oy in range(-1, 2):
+                cy = by + oy
+                if cy < 0 or cy >= shape[1]:
+                    continue
+                for ox in range(-1, 2):
+                    cx = bx + ox
+                    if cx < 0 or cx >= shape[0]:
+                        continue
+                    j = first[cx + shape[0] * (cy + shape[1] * cz)]
+                    while j >= 0:
+                        if kind[j] == target_kind and j != i:
+                            r2 = dist2(x, i, j, d)
+                            if r2 < best:
+                                best = r2
+                                out[i] = j
+                        j = nxt[j]
+
+
+def nearest_of_kind_indirect(x: np.ndarray, kind: np.ndarray, grid: BucketGrid,
+                             bucket: np.ndarray, radius: float, source_kind: int,
+                             target_kind: int) -> np.ndarray:
+    """:func:`nearest_of_kind_direct` for particles in any order (the linked list)."""
+    first, nxt = linked_list(bucket, grid.count)
+    out = np.empty(x.shape[0], dtype=np.int32)
+    _nearest_scan_indirect(x, kind, bucket, first, nxt, grid.shape, radius * radius,
+                           source_kind, target_kind, out)
+    return out
+
+
+def nearest_of_kind_direct(x: np.ndarray, kind: np.ndarray, grid: BucketGrid,
+                           bucket: np.ndarray, counter: np.ndarray, radius: float,
+                           source_kind: int, target_kind: int) -> np.ndarray:
+    """The nearest ``target_kind`` particle within ``radius`` of every ``source_kind``
+    particle of bucket-sorted particles (int32 rows, -1 for none): the dummies' wall
+    particles without the dummies' rows in the list."""
+    out = np.empty(x.shape[0], dtype=np.int32)
+    _nearest_scan(x, kind, bucket, counter, grid.shape, radius * radius, source_kind,
+                  target_kind, out)
+    return out
+
+
+@njit(**PARALLEL)
 def sort_within_buckets(key, order, counter):
     """Sort each bucket's slice ``order[counter[b]:counter[b+1]]`` by ``key[order]``
     (insertion sort, stable; buckets hold tens of particles)."""
@@ -430,15 +515,28 @@ class NeighbourSearch:
         self.radius = float(radius)
         self.mode = mode
         self.bucket = np.zeros(0, dtype=np.int64)
+        self.counter = np.zeros(0, dtype=np.int64)
         self.outside = 0
         self._spare: NeighbourList | None = None  # the last list, rewritten by the next
+
+    def nearest(self, particles, source_kind: int, target_kind: int) -> np.ndarray:
+        """The nearest ``target_kind`` particle in the list radius of every
+        ``source_kind`` particle, on the buckets of the last update (int32 rows, -1)."""
+        if self.mode == "direct":
+            return nearest_of_kind_direct(particles.x, particles.kind, self.grid,
+                                          self.bucket, self.counter, self.radius,
+                                          source_kind, target_kind)
+        return nearest_of_kind_indirect(particles.x, particles.kind, self.grid, self.bucket,
+                                        self.radius, source_kind, target_kind)
 
     def release(self, nl: NeighbourList) -> None:
         """Hand back a list that nothing reads any more: the next build writes over it."""
         self._spare = nl
 
-    def update(self, particles) -> NeighbourList:
-        """Bucket the particles (reordering them in 'direct' mode) and build the list."""
+    def update(self, particles, skip_kind: int | None = None) -> NeighbourList:
+        """Bucket the particles (reordering them in 'direct' mode) and build the list;
+        the rows of particles of ``skip_kind`` stay empty (the dummies: no kernel reads
+        their rows; their walls come from :meth:`nearest`)."""
         x = particles.x
         n = x.shape[0]
         # the last update's bucket array is written over: one n-sized bucket array in all
@@ -454,6 +552,9 @@ class NeighbourSearch:
             # a particle outside the grid sits in an edge bucket that does not contain it:
             # the slab geometry of the trim would not hold, so every run is scanned whole
             spare, self._spare = self._spare, None
+            self.counter = counter
+            rows = None if skip_kind is None else particles.kind != skip_kind  # new order
             return build_direct(particles.x, self.grid, self.radius, self.bucket, counter,
-                                trim=self.outside == 0, reuse=spare)
-        return build_indirect(x, self.grid, self.radius, bucket)
+                                trim=self.outside == 0, reuse=spare, rows=rows)
+        rows = None if skip_kind is None else particles.kind != skip_kind
+        return build_indirect(x, self.grid, self.radius, bucket, rows=rows)

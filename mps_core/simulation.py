@@ -37,8 +37,10 @@ from mps_core.neighbours import (
     bucket_order,
     build_direct,
     build_indirect,
+    nearest_of_kind_direct,
+    nearest_of_kind_indirect,
 )
-from mps_core.particles import FIELDS, FLUID, KIND_NAMES, Particles
+from mps_core.particles import DUMMY, FIELDS, FLUID, KIND_NAMES, WALL, Particles
 from mps_core.schemes import Scheme, StepState, get_scheme
 from mps_core.schemes import kernels as sk
 from mps_core.timestep import check_fixed_dt, stable_dt
@@ -237,14 +239,16 @@ class Simulation(StepLoop):
                                               self.search.radius))
         self._state = None
         x_build = pt.extra.pop("x_build", None)  # not worth reordering: overwritten below
-        nl = self.search.update(pt)
+        # no rows for the dummies (no kernel reads them), their walls by a scan
+        nl = self.search.update(pt, skip_kind=DUMMY)
         if self._track_build:
             if x_build is not None and x_build.shape == pt.x.shape:
                 x_build[:] = pt.x
                 pt.extra["x_build"] = x_build
             else:
                 pt.extra["x_build"] = pt.x.copy()
-        self._state = StepState.build(pt, nl.start, nl.index, self.scheme.refs)
+        walls = self.search.nearest(pt, DUMMY, WALL)
+        self._state = StepState.build(pt, nl.start, nl.index, self.scheme.refs, walls)
         self.rebuilds += 1
 
     def _restore_lists(self) -> None:
@@ -261,11 +265,18 @@ class Simulation(StepLoop):
                 pt.permute(order)
                 bucket = bucket[order]
                 xb = pt.extra["x_build"]
-            nl = build_direct(xb, grid, self.search.radius, bucket, counter, trim=True)
+            nl = build_direct(xb, grid, self.search.radius, bucket, counter, trim=True,
+                              rows=pt.kind != DUMMY)
+            # walls and dummies do not move: their build positions are their positions
+            walls = nearest_of_kind_direct(xb, pt.kind, grid, bucket, counter,
+                                           self.search.radius, DUMMY, WALL)
+            self.search.counter = counter
         else:
-            nl = build_indirect(xb, grid, self.search.radius, bucket)
+            nl = build_indirect(xb, grid, self.search.radius, bucket, rows=pt.kind != DUMMY)
+            walls = nearest_of_kind_indirect(xb, pt.kind, grid, bucket, self.search.radius,
+                                             DUMMY, WALL)
         self.search.bucket = bucket
-        self._state = StepState.build(pt, nl.start, nl.index, self.scheme.refs)
+        self._state = StepState.build(pt, nl.start, nl.index, self.scheme.refs, walls)
 
     def _need_rebuild(self) -> bool:
         p = self.params

@@ -47,12 +47,18 @@ from collections.abc import Callable
 import numpy as np
 
 from mps_core import jit
-from mps_core.neighbours import BucketGrid, build_direct, build_indirect
+from mps_core.neighbours import (
+    BucketGrid,
+    build_direct,
+    build_indirect,
+    nearest_of_kind_direct,
+    nearest_of_kind_indirect,
+)
 from mps_core.parallel.comm import allreduce, allreduce_max, allreduce_sum, get_comm
 from mps_core.parallel.domain import Decomposition
 from mps_core.parallel.migrate import migrate
 from mps_core.parallel.ppe import DistributedSIMPS
-from mps_core.particles import FIELDS, FLUID, KIND_NAMES, Particles
+from mps_core.particles import DUMMY, FIELDS, FLUID, KIND_NAMES, WALL, Particles
 from mps_core.schemes import SIMPS, Scheme, StepState, get_scheme
 from mps_core.schemes import kernels as sk
 from mps_core.simulation import PHASES, InstabilityError, StepLoop
@@ -90,6 +96,9 @@ ENTRY_PASSES = np.array([18, 4, 2, 4, 4], dtype=np.int64)
 #: cost of one list entry in a build (count and fill scans of ~6.5 candidates per entry
 #: each, untrimmed), ns
 ENTRY_BUILD = 22
+#: the scan for a dummy's wall particle when the list has no row for it ('direct'), ns per
+#: build (the candidates of one count pass)
+DUMMY_SCAN = 300
 #: per-particle work outside the pair loops (sorts, permutations, O(n) updates, checks), ns
 ROW_BASE = 40
 #: row length assumed before any list exists (the first partition): 3D, re = 2.1 l0
@@ -130,9 +139,13 @@ class PairLoad:
                build_share: float = 1.0) -> None:
         """Loads of the owned rows from the list just built (CSR ``start``)."""
         rows = np.diff(start)[owned]
-        per_entry = ENTRY_PASSES[kind[owned].astype(np.int64)] + \
+        kinds = kind[owned].astype(np.int64)
+        per_entry = ENTRY_PASSES[kinds] + \
             int(round(min(max(build_share, 0.0), 1.0) * ENTRY_BUILD))
         self.load = rows * per_entry + ROW_BASE
+        # a dummy without a row (the 'direct' list) still scans for its wall at a build
+        self.load[(kinds == DUMMY) & (rows == 0)] += int(round(
+            min(max(build_share, 0.0), 1.0) * DUMMY_SCAN))
 
     def calibrate(self, busy_s: float) -> None:
         """Collective: the seconds this rank spent in the kernels since the last
@@ -395,12 +408,19 @@ class ParallelSimulation(StepLoop):
         self.timers["decomposition"] += t1 - t0
         p = self.params
         owned = self.dec.owned
-        rows = None if self._owned_idx.size == pt.size else owned  # ghost rows stay empty
+        walls = None
         if p.neighbour_mode == "direct":
+            # rows of the owned particles but the dummies (as Simulation: their walls by a
+            # scan); ghost rows stay empty; the same in the 'indirect' branch
             nl = build_direct(pt.x, self.grid, p.list_radius, self.dec.bucket, self.dec.counter,
-                              rows=rows)
+                              rows=owned & (pt.kind != DUMMY))
+            walls = nearest_of_kind_direct(pt.x, pt.kind, self.grid, self.dec.bucket,
+                                           self.dec.counter, p.list_radius, DUMMY, WALL)
         else:
-            nl = build_indirect(pt.x, self.grid, p.list_radius, self.dec.bucket, rows=rows)
+            nl = build_indirect(pt.x, self.grid, p.list_radius, self.dec.bucket,
+                                rows=owned & (pt.kind != DUMMY))
+            walls = nearest_of_kind_indirect(pt.x, pt.kind, self.grid, self.dec.bucket,
+                                             p.list_radius, DUMMY, WALL)
         start, index = nl.start, nl.index
         del nl
         if isinstance(self.cost, PairLoad):
@@ -411,7 +431,7 @@ class ParallelSimulation(StepLoop):
             pt.x = pt.extra.pop("x_now")
         elif self._track_build:
             pt.extra["x_build"] = pt.x.copy()
-        st = StepState.build(pt, start, index, self.scheme.refs)
+        st = StepState.build(pt, start, index, self.scheme.refs, walls)
         # kernels evaluate owned rows only (new arrays: has_pressure is also ops.include)
         st.moving = st.moving & owned
         st.has_pressure = st.has_pressure & owned

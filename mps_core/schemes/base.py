@@ -66,13 +66,17 @@ class StepState:
     dummy_wall: np.ndarray  #: nearest WALL particle of each dummy (-1: none / not a dummy)
 
     @classmethod
-    def build(cls, particles, start, index, refs) -> StepState:
+    def build(cls, particles, start, index, refs,
+              dummy_wall: np.ndarray | None = None) -> StepState:
+        """The step's arrays; ``dummy_wall`` (the nearest wall particle of every dummy)
+        is found in the list unless given (a list without the dummies' rows)."""
         keep = particles.kind != DUMMY
         ops = OperatorContext(x=particles.x, start=start, index=index, kind=particles.kind,
                               include=keep, **refs)
-        dummy_wall = np.empty(particles.size, dtype=np.int32)  # rows: int32, as the list
-        kernels.nearest_of_kind(particles.x, particles.kind, start, index, DUMMY, WALL,
-                                dummy_wall)
+        if dummy_wall is None:
+            dummy_wall = np.empty(particles.size, dtype=np.int32)  # int32 rows, as the list
+            kernels.nearest_of_kind(particles.x, particles.kind, start, index, DUMMY, WALL,
+                                    dummy_wall)
         return cls(moving=particles.kind == FLUID, has_pressure=keep, start=start,
                    index=index, ops=ops, dummy=~keep, dummy_wall=dummy_wall)
 
