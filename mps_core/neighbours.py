@@ -80,12 +80,16 @@ def counting_sort(bucket, nbuckets):
         counter[bucket[i] + 1] += 1
     for b in range(nbuckets):
         counter[b + 1] += counter[b]
-    fill = counter[:-1].copy()
     order = np.empty(n, dtype=np.int64)  # intp: numpy's take would cast int32 rows
+    # counter[b] serves as bucket b's fill position (no second grid-sized array) ...
     for i in range(n):
         b = bucket[i]
-        order[fill[b]] = i
-        fill[b] += 1
+        order[counter[b]] = i
+        counter[b] += 1
+    # ... after which counter[b] is the end of bucket b: shift back to the starts
+    for b in range(nbuckets, 0, -1):
+        counter[b] = counter[b - 1]
+    counter[0] = 0
     return order, counter
 
 
@@ -545,6 +549,7 @@ class NeighbourSearch:
         self.bucket = bucket
         self.outside = int(bucket_of(x, self.grid.lo, self.grid.side, self.grid.shape, bucket))
         if self.mode == "direct":
+            self.counter = None  # the last one goes before the new one (grid-sized)
             order, counter = bucket_order(x, bucket, self.grid)
             particles.permute(order)
             del order
