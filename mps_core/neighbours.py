@@ -537,11 +537,14 @@ class NeighbourSearch:
         """Hand back a list that nothing reads any more: the next build writes over it."""
         self._spare = nl
 
-    def update(self, particles, skip_kind: int | None = None) -> NeighbourList:
+    def update(self, particles, skip_kind: int | None = None,
+               at: str | None = None) -> NeighbourList:
         """Bucket the particles (reordering them in 'direct' mode) and build the list;
         the rows of particles of ``skip_kind`` stay empty (the dummies: no kernel reads
-        their rows; their walls come from :meth:`nearest`)."""
-        x = particles.x
+        their rows; their walls come from :meth:`nearest`). ``at``: the ``extra`` array
+        of positions to bucket and list at instead of ``x`` (a restart rebuilds the list
+        of the last build at the stored build positions)."""
+        x = particles.x if at is None else particles.extra[at]
         n = x.shape[0]
         # the last update's bucket array is written over: one n-sized bucket array in all
         # (int32: a bucket grid of 2^31 buckets would not fit one rank's memory anyway)
@@ -553,13 +556,14 @@ class NeighbourSearch:
             order, counter = bucket_order(x, bucket, self.grid)
             particles.permute(order)
             del order
+            x = particles.x if at is None else particles.extra[at]  # the permuted array
             sorted_buckets(counter, bucket)
             # a particle outside the grid sits in an edge bucket that does not contain it:
             # the slab geometry of the trim would not hold, so every run is scanned whole
             spare, self._spare = self._spare, None
             self.counter = counter
             rows = None if skip_kind is None else particles.kind != skip_kind  # new order
-            return build_direct(particles.x, self.grid, self.radius, self.bucket, counter,
+            return build_direct(x, self.grid, self.radius, self.bucket, counter,
                                 trim=self.outside == 0, reuse=spare, rows=rows)
         rows = None if skip_kind is None else particles.kind != skip_kind
         return build_indirect(x, self.grid, self.radius, bucket, rows=rows)

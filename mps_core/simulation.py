@@ -30,15 +30,8 @@ import numpy as np
 from mps_core import jit
 from mps_core.collision import collide
 from mps_core.neighbours import (
-    BucketGrid,
     NeighbourList,
     NeighbourSearch,
-    bucket_of,
-    bucket_order,
-    build_direct,
-    build_indirect,
-    nearest_of_kind_direct,
-    nearest_of_kind_indirect,
 )
 from mps_core.particles import DUMMY, FIELDS, FLUID, KIND_NAMES, WALL, Particles
 from mps_core.schemes import Scheme, StepState, get_scheme
@@ -252,30 +245,12 @@ class Simulation(StepLoop):
         self.rebuilds += 1
 
     def _restore_lists(self) -> None:
-        """Rebuild the lists at the stored build positions without moving any particle
-        (restart in 'auto' mode: the same list as the uninterrupted run)."""
+        """Rebuild the lists at the stored build positions (restart in 'auto' mode: the
+        same list as the uninterrupted run); the positions themselves stay (walls and
+        dummies never move, so the dummies' walls are found at either)."""
         pt = self.particles
-        xb = pt.extra["x_build"]
-        grid: BucketGrid = self.search.grid
-        bucket = np.empty(pt.size, dtype=np.int64)
-        bucket_of(xb, grid.lo, grid.side, grid.shape, bucket)
-        if self.search.mode == "direct":
-            order, counter = bucket_order(xb, bucket, grid)
-            if not np.array_equal(order, np.arange(pt.size)):
-                pt.permute(order)
-                bucket = bucket[order]
-                xb = pt.extra["x_build"]
-            nl = build_direct(xb, grid, self.search.radius, bucket, counter, trim=True,
-                              rows=pt.kind != DUMMY)
-            # walls and dummies do not move: their build positions are their positions
-            walls = nearest_of_kind_direct(xb, pt.kind, grid, bucket, counter,
-                                           self.search.radius, DUMMY, WALL)
-            self.search.counter = counter
-        else:
-            nl = build_indirect(xb, grid, self.search.radius, bucket, rows=pt.kind != DUMMY)
-            walls = nearest_of_kind_indirect(xb, pt.kind, grid, bucket, self.search.radius,
-                                             DUMMY, WALL)
-        self.search.bucket = bucket
+        nl = self.search.update(pt, skip_kind=DUMMY, at="x_build")
+        walls = self.search.nearest(pt, DUMMY, WALL)
         self._state = StepState.build(pt, nl.start, nl.index, self.scheme.refs, walls)
 
     def _need_rebuild(self) -> bool:
