@@ -96,6 +96,8 @@ ENTRY_PASSES = np.array([18, 4, 2, 4, 4], dtype=np.int64)
 #: cost of one list entry in a build (count and fill scans of ~6.5 candidates per entry
 #: each, untrimmed), ns
 ENTRY_BUILD = 22
+#: steps after a repartition in which the partition is kept whatever the imbalance
+REPARTITION_COOLDOWN = 20
 #: the scan for a dummy's wall particle when the list has no row for it ('direct'), ns per
 #: build (the candidates of one count pass)
 DUMMY_SCAN = 300
@@ -256,6 +258,7 @@ class ParallelSimulation(StepLoop):
         self._busy_mark = 0.0  # kernel seconds at the last load calibration
         self._busy_step = 0  # and its step
         self._balance_check = False  # check the first partition on the first list's loads
+        self._repartitioned_at = -REPARTITION_COOLDOWN  # step of the last repartition
         self.particles = share_of(particles, self.rank, self.size) if replicated else particles
         if self._track_build:
             self.particles.extra.setdefault("x_build", self.particles.x.copy())
@@ -393,8 +396,17 @@ class ParallelSimulation(StepLoop):
             busy = sum(self.timers[k] for k in KERNEL_PHASES)
             self.cost.calibrate(max(busy - self._busy_mark, 0.0))
             self._busy_mark, self._busy_step = busy, self.step_count
-        before = self.dec.balance
+        before, repartitions = self.dec.balance, self.dec.rebalances
+        # no repartition within REPARTITION_COOLDOWN steps of the last: the measured scale
+        # of a rank applies to the particles it held, so a partition made with it shifts
+        # the loads it was made from (a partition chasing itself moves half the particles
+        # each time)
+        cooling = self.step_count - self._repartitioned_at < REPARTITION_COOLDOWN
+        self.dec.threshold = np.inf if cooling else self.threshold
         self.dec.rebuild(pt, sort=True)
+        self.dec.threshold = self.threshold
+        if self.dec.rebalances != repartitions:
+            self._repartitioned_at = self.step_count
         if self._distributed and self.dec.balance is not before:
             self.migrated += int(self.dec.balance.moved)
         # the first rebuild distributes the starting shares, partitioned on guessed loads:
@@ -621,6 +633,7 @@ class ParallelSimulation(StepLoop):
             self.cost.load = None  # rows of the old list: the first rebuild guesses
         self._busy_mark = sum(self.timers[k] for k in KERNEL_PHASES)
         self._busy_step = int(state["step"])
+        self._repartitioned_at = -REPARTITION_COOLDOWN
         self.dec = self._new_decomposition()
         self._distributed = False
         self.time = float(state["time"])
