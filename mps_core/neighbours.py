@@ -294,26 +294,18 @@ def _nearest_scan_indirect(x, kind, bucket, first, nxt, shape, radius2, source_k
             continue
         bx, by, bz = _decompose(bucket[i], shape)
         best = radius2
-        for oz in range(-rz, rz + 1):
-            cz = bz + oz
-            if cz < 0 or cz >= shape[2]:
+        for k in range(9 * (2 * rz + 1)):
+            c = _stencil_bucket(bx, by, bz, k, shape, rz)
+            if c < 0:
                 continue
-            for oy in range(-1, 2):
-                cy = by + oy
-                if cy < 0 or cy >= shape[1]:
-                    continue
-                for ox in range(-1, 2):
-                    cx = bx + ox
-                    if cx < 0 or cx >= shape[0]:
-                        continue
-                    j = first[cx + shape[0] * (cy + shape[1] * cz)]
-                    while j >= 0:
-                        if kind[j] == target_kind and j != i:
-                            r2 = dist2(x, i, j, d)
-                            if r2 < best:
-                                best = r2
-                                out[i] = j
-                        j = nxt[j]
+            j = first[c]
+            while j >= 0:
+                if kind[j] == target_kind and j != i:
+                    r2 = dist2(x, i, j, d)
+                    if r2 < best:
+                        best = r2
+                        out[i] = j
+                j = nxt[j]
 
 
 def nearest_of_kind_indirect(x: np.ndarray, kind: np.ndarray, grid: BucketGrid,
@@ -379,6 +371,18 @@ def sorted_buckets(counter, out):
             out[q] = b
 
 
+@njit(inline="always", **SERIAL)
+def _stencil_bucket(bx, by, bz, k, shape, rz):
+    """Bucket k of the 3^d stencil around (bx, by, bz), x fastest (the order of the
+    scans), or -1 outside the grid; k < 9 (2D) or 27 (3D)."""
+    cx = bx + k % 3 - 1
+    cy = by + (k // 3) % 3 - 1
+    cz = bz + k // 9 - rz
+    if cx < 0 or cx >= shape[0] or cy < 0 or cy >= shape[1] or cz < 0 or cz >= shape[2]:
+        return -1
+    return cx + shape[0] * (cy + shape[1] * cz)
+
+
 @njit(**PARALLEL)
 def _scan_indirect(x, bucket, first, nxt, shape, radius2, rows, start, index, fill):
     """As :func:`_scan_direct`, walking the linked list of each bucket."""
@@ -389,25 +393,17 @@ def _scan_indirect(x, bucket, first, nxt, shape, radius2, rows, start, index, fi
             continue  # start[i + 1] stays 0
         bx, by, bz = _decompose(bucket[i], shape)
         m = start[i] if fill else 0
-        for oz in range(-rz, rz + 1):
-            cz = bz + oz
-            if cz < 0 or cz >= shape[2]:
+        for k in range(9 * (2 * rz + 1)):
+            c = _stencil_bucket(bx, by, bz, k, shape, rz)
+            if c < 0:
                 continue
-            for oy in range(-1, 2):
-                cy = by + oy
-                if cy < 0 or cy >= shape[1]:
-                    continue
-                for ox in range(-1, 2):
-                    cx = bx + ox
-                    if cx < 0 or cx >= shape[0]:
-                        continue
-                    j = first[cx + shape[0] * (cy + shape[1] * cz)]
-                    while j >= 0:
-                        if j != i and dist2(x, i, j, d) < radius2:
-                            if fill:
-                                index[m] = j
-                            m += 1
-                        j = nxt[j]
+            j = first[c]
+            while j >= 0:
+                if j != i and dist2(x, i, j, d) < radius2:
+                    if fill:
+                        index[m] = j
+                    m += 1
+                j = nxt[j]
         if not fill:
             start[i + 1] = m
 

@@ -81,6 +81,25 @@ class StepLoop:
     def _add_collisions(self, hits: int) -> None:
         self.collisions += hits
 
+    def _check_state(self, state: dict) -> None:
+        """Refuse a state_dict of another scheme or dimension."""
+        if state.get("scheme", self.scheme.name) != self.scheme.name:
+            raise ValueError(f"state of scheme {state['scheme']!r} loaded into "
+                             f"{self.scheme.name!r}")
+        if state["particles"]["x"].shape[1] != self.params.dim:
+            raise ValueError("state dimension differs from params.dim")
+
+    def _restore_clock(self, state: dict) -> None:
+        """Time, step, dt, the scheme's statistics and the counters of a state_dict."""
+        self.time = float(state["time"])
+        self.step_count = int(state["step"])
+        self.dt = float(state["dt"])
+        self.dt_limit = state.get("dt_limit", "")
+        self.scheme.stats.update(copy.deepcopy(state.get("scheme_stats", {})))
+        counters = state.get("counters", {})
+        self.collisions = int(counters.get("collisions", 0))
+        self.rebuilds = int(counters.get("rebuilds", 0))
+
     def step(self, max_dt: float | None = None) -> float:
         """Advance one step (no longer than ``max_dt``); returns the dt taken (collective
         in a distributed run)."""
@@ -340,26 +359,15 @@ class Simulation(StepLoop):
 
     def load_state_dict(self, state: dict) -> None:
         """Restore :meth:`state_dict` output (arrays copied in)."""
-        if state.get("scheme", self.scheme.name) != self.scheme.name:
-            raise ValueError(f"state of scheme {state['scheme']!r} loaded into "
-                             f"{self.scheme.name!r}")
+        self._check_state(state)
         arrays = state["particles"]
-        if arrays["x"].shape[1] != self.params.dim:
-            raise ValueError("state dimension differs from params.dim")
         pt = self.particles
         for f in FIELDS:
             setattr(pt, f, np.ascontiguousarray(arrays[f]).copy())
         pt.extra = {k: np.ascontiguousarray(v).copy() for k, v in state["extra"].items()}
         if self._track_build:
             pt.extra.setdefault("x_build", pt.x.copy())
-        self.time = float(state["time"])
-        self.step_count = int(state["step"])
-        self.dt = float(state["dt"])
-        self.dt_limit = state.get("dt_limit", "")
-        self.scheme.stats.update(copy.deepcopy(state.get("scheme_stats", {})))
-        counters = state.get("counters", {})
-        self.collisions = int(counters.get("collisions", 0))
-        self.rebuilds = int(counters.get("rebuilds", 0))
+        self._restore_clock(state)
         self.counts = self._kind_counts()
         self._state = None
         if self.params.rebuild == "auto":

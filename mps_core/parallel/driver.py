@@ -617,12 +617,8 @@ class ParallelSimulation(StepLoop):
         rank holds in full (collective): each keeps a share, the next rebuild distributes
         them on a fresh partition; in 'auto' mode the lists of the last build are rebuilt
         at once, as in :meth:`Simulation.load_state_dict`."""
-        if state.get("scheme", self.scheme.name) != self.scheme.name:
-            raise ValueError(f"state of scheme {state['scheme']!r} loaded into "
-                             f"{self.scheme.name!r}")
+        self._check_state(state)
         arrays = state["particles"]
-        if arrays["x"].shape[1] != self.params.dim:
-            raise ValueError("state dimension differs from params.dim")
         full = Particles(**{f: np.ascontiguousarray(arrays[f]) for f in FIELDS})
         full.extra = {k: np.ascontiguousarray(v) for k, v in state["extra"].items()}
         if self._track_build:
@@ -636,14 +632,7 @@ class ParallelSimulation(StepLoop):
         self._repartitioned_at = -REPARTITION_COOLDOWN
         self.dec = self._new_decomposition()
         self._distributed = False
-        self.time = float(state["time"])
-        self.step_count = int(state["step"])
-        self.dt = float(state["dt"])
-        self.dt_limit = state.get("dt_limit", "")
-        self.scheme.stats.update(copy.deepcopy(state.get("scheme_stats", {})))
-        counters = state.get("counters", {})
-        self.collisions = int(counters.get("collisions", 0))
-        self.rebuilds = int(counters.get("rebuilds", 0))
+        self._restore_clock(state)
         self._collisions_local = 0
         self.counts = self._kind_counts()
         self._state = None
