@@ -256,6 +256,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, help="JSON file to write")
     ap.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
     ap.add_argument("--cases", default="dambreak,seed_table")
+    ap.add_argument("--modes", default="direct,indirect",
+                    help="seed-table neighbour modes (Indirect takes ~10 min per case)")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--resolution", type=int, default=80, help="dam break a / l0")
     ap.add_argument("--steps", type=int, default=30, help="timed dam-break steps")
@@ -284,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
                     results["dambreak"].append(_run_worker(spec, args.ab.resolve()))
     if "seed_table" in cases:
         for ops in ("standard", "high_order"):
-            for mode in ("direct", "indirect"):
+            for mode in args.modes.split(","):
                 for t in threads:
                     results["seed_table"].append(_run_worker(dict(
                         case="seed_table", operators=ops, mode=mode, threads=t,
