@@ -254,40 +254,40 @@ def _scan_direct(x, bucket, counter, shape, lo, side, radius2, trim, slabs, rows
                 start[i + 1] = m
 
 
+@njit(inline="always", **SERIAL)
+def _stencil_bucket(bx, by, bz, k, shape, rz):
+    """Bucket k of the 3^d stencil around (bx, by, bz), x fastest (the order of the
+    scans), or -1 outside the grid; k < 9 (2D) or 27 (3D)."""
+    cx = bx + k % 3 - 1
+    cy = by + (k // 3) % 3 - 1
+    cz = bz + k // 9 - rz
+    if cx < 0 or cx >= shape[0] or cy < 0 or cy >= shape[1] or cz < 0 or cz >= shape[2]:
+        return -1
+    return cx + shape[0] * (cy + shape[1] * cz)
+
+
+@njit(inline="always", **SERIAL)
+def _closer(x, kind, i, j, target_kind, d, best):
+    """|r_ij|² if j (not i) is of ``target_kind`` and nearer than ``best``, else best."""
+    if kind[j] == target_kind and j != i:
+        r2 = dist2(x, i, j, d)
+        if r2 < best:
+            return r2
+    return best
+
+
 @njit(**PARALLEL)
-def _nearest_scan(x, kind, bucket, counter, shape, radius2, source_kind, target_kind, out):
+def _nearest_scan(x, kind, bucket, counter, first, nxt, shape, radius2, source_kind,
+                  target_kind, out):
     """out[i] = the nearest particle of kind ``target_kind`` within the radius of every
-    particle of kind ``source_kind`` (-1: none, and for the other particles), by the row
-    runs of :func:`_scan_direct` in the same order (the first of equal distances: what
-    :func:`mps_core.schemes.kernels.nearest_of_kind` finds in the list)."""
+    particle of kind ``source_kind`` (-1: none, and for the other particles), over the
+    3^d stencil in the order of the list scans (the first of equal distances: what
+    :func:`mps_core.schemes.kernels.nearest_of_kind` finds in the list). A bucket's
+    particles are the run ``counter[c] .. counter[c + 1]`` of bucket-sorted particles, or
+    (``counter`` empty) the linked list ``first``/``nxt`` of particles in any order."""
     n, d = x.shape
     rz = 1 if d == 3 else 0
-    for i in prange(n):
-        out[i] = -1
-        if kind[i] != source_kind:
-            continue
-        bx, by, bz = _decompose(bucket[i], shape)
-        lo_x = max(bx - 1, 0)
-        hi_x = min(bx + 1, shape[0] - 1)
-        best = radius2
-        for cz in range(max(bz - rz, 0), min(bz + rz, shape[2] - 1) + 1):
-            for cy in range(max(by - 1, 0), min(by + 1, shape[1] - 1) + 1):
-                row = shape[0] * (cy + shape[1] * cz)
-                for j in range(counter[row + lo_x], counter[row + hi_x + 1]):
-                    if kind[j] == target_kind and j != i:
-                        r2 = dist2(x, i, j, d)
-                        if r2 < best:
-                            best = r2
-                            out[i] = j
-
-
-@njit(**PARALLEL)
-def _nearest_scan_indirect(x, kind, bucket, first, nxt, shape, radius2, source_kind,
-                           target_kind, out):
-    """:func:`_nearest_scan` walking the linked list of each bucket (the order of
-    :func:`_scan_indirect`)."""
-    n, d = x.shape
-    rz = 1 if d == 3 else 0
+    linked = counter.size == 0
     for i in prange(n):
         out[i] = -1
         if kind[i] != source_kind:
@@ -298,14 +298,20 @@ def _nearest_scan_indirect(x, kind, bucket, first, nxt, shape, radius2, source_k
             c = _stencil_bucket(bx, by, bz, k, shape, rz)
             if c < 0:
                 continue
-            j = first[c]
-            while j >= 0:
-                if kind[j] == target_kind and j != i:
-                    r2 = dist2(x, i, j, d)
+            if linked:
+                j = first[c]
+                while j >= 0:
+                    r2 = _closer(x, kind, i, j, target_kind, d, best)
                     if r2 < best:
                         best = r2
                         out[i] = j
-                j = nxt[j]
+                    j = nxt[j]
+            else:
+                for j in range(counter[c], counter[c + 1]):
+                    r2 = _closer(x, kind, i, j, target_kind, d, best)
+                    if r2 < best:
+                        best = r2
+                        out[i] = j
 
 
 def nearest_of_kind_indirect(x: np.ndarray, kind: np.ndarray, grid: BucketGrid,
@@ -314,8 +320,8 @@ def nearest_of_kind_indirect(x: np.ndarray, kind: np.ndarray, grid: BucketGrid,
     """:func:`nearest_of_kind_direct` for particles in any order (the linked list)."""
     first, nxt = linked_list(bucket, grid.count)
     out = np.empty(x.shape[0], dtype=np.int32)
-    _nearest_scan_indirect(x, kind, bucket, first, nxt, grid.shape, radius * radius,
-                           source_kind, target_kind, out)
+    _nearest_scan(x, kind, bucket, np.zeros(0, dtype=np.int64), first, nxt, grid.shape,
+                  radius * radius, source_kind, target_kind, out)
     return out
 
 
@@ -326,8 +332,9 @@ def nearest_of_kind_direct(x: np.ndarray, kind: np.ndarray, grid: BucketGrid,
     particle of bucket-sorted particles (int32 rows, -1 for none): the dummies' wall
     particles without the dummies' rows in the list."""
     out = np.empty(x.shape[0], dtype=np.int32)
-    _nearest_scan(x, kind, bucket, counter, grid.shape, radius * radius, source_kind,
-                  target_kind, out)
+    none = np.zeros(0, dtype=np.int64)
+    _nearest_scan(x, kind, bucket, counter, none, none, grid.shape, radius * radius,
+                  source_kind, target_kind, out)
     return out
 
 
@@ -369,18 +376,6 @@ def sorted_buckets(counter, out):
     for b in range(counter.size - 1):
         for q in range(counter[b], counter[b + 1]):
             out[q] = b
-
-
-@njit(inline="always", **SERIAL)
-def _stencil_bucket(bx, by, bz, k, shape, rz):
-    """Bucket k of the 3^d stencil around (bx, by, bz), x fastest (the order of the
-    scans), or -1 outside the grid; k < 9 (2D) or 27 (3D)."""
-    cx = bx + k % 3 - 1
-    cy = by + (k // 3) % 3 - 1
-    cz = bz + k // 9 - rz
-    if cx < 0 or cx >= shape[0] or cy < 0 or cy >= shape[1] or cz < 0 or cz >= shape[2]:
-        return -1
-    return cx + shape[0] * (cy + shape[1] * cz)
 
 
 @njit(**PARALLEL)

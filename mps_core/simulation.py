@@ -81,6 +81,16 @@ class StepLoop:
     def _add_collisions(self, hits: int) -> None:
         self.collisions += hits
 
+    def _start_clock(self, phases) -> None:
+        """Time, step, dt and counters at zero, a timer per phase."""
+        self.time = 0.0
+        self.step_count = 0
+        self.dt = 0.0
+        self.dt_limit = ""
+        self.timers = dict.fromkeys(phases, 0.0)
+        self.collisions = 0
+        self.rebuilds = 0
+
     def _check_state(self, state: dict) -> None:
         """Refuse a state_dict of another scheme or dimension."""
         if state.get("scheme", self.scheme.name) != self.scheme.name:
@@ -208,13 +218,7 @@ class Simulation(StepLoop):
         lo, hi = self._domain(particles)
         self.domain_lo, self.domain_hi = lo, hi
         self.search = NeighbourSearch(lo, hi, params.list_radius, params.neighbour_mode)
-        self.time = 0.0
-        self.step_count = 0
-        self.dt = 0.0
-        self.dt_limit = ""
-        self.timers = dict.fromkeys(PHASES, 0.0)
-        self.collisions = 0
-        self.rebuilds = 0
+        self._start_clock(PHASES)
         self.counts = self._kind_counts()
         self._state: StepState | None = None
         self._check(phase="initial state")

@@ -265,13 +265,7 @@ class ParallelSimulation(StepLoop):
         self.domain_lo, self.domain_hi = self._domain(self.particles)
         self.grid = BucketGrid.covering(self.domain_lo, self.domain_hi, params.list_radius)
         self.dec = self._new_decomposition()
-        self.time = 0.0
-        self.step_count = 0
-        self.dt = 0.0
-        self.dt_limit = ""
-        self.timers = dict.fromkeys(PARALLEL_PHASES, 0.0)
-        self.collisions = 0
-        self.rebuilds = 0
+        self._start_clock(PARALLEL_PHASES)
         self.migrated = 0  # particles that changed rank, all rebuilds, all ranks
         self._collisions_local = 0
         self._distributed = False
@@ -476,9 +470,13 @@ class ParallelSimulation(StepLoop):
         pt = self.particles
         # every local row is checked for non-finite values (a ghost holds its owner's
         # values: the owner reports the same gid), the box and speeds on the owned fluid
-        fluid = pt.kind == FLUID
-        if self._owned_idx.size != pt.size:
-            fluid &= self.owned
+        st = self._state  # its moving mask is the owned fluid, in the current row order
+        if st is not None and st.moving.size == pt.size:
+            fluid = st.moving
+        else:
+            fluid = pt.kind == FLUID
+            if self._owned_idx.size != pt.size:
+                fluid &= self.owned
         code, i, vloc = sk.state_check(pt.x, pt.v, pt.p, fluid, self.domain_lo,
                                        self.domain_hi)
         fail = (int(code), int(pt.gid[i]), pt.x[i].tolist()) if code else None
