@@ -11,6 +11,11 @@ and the position follows, Δr_i = dt Δv_i. Gather form: every particle sums its
 changes from the old velocities (a Jacobi sweep), so each pair exchanges equal and
 opposite momentum and the kernel has no races. Pairs that separate are untouched, so the
 model removes only approach speed (energy is lost for e < 1, never gained).
+
+Only particles with a neighbour closer than α_c l0 can collide, a few in 10^4 of a dam
+break's fluid; the step finds them in its number-density pass
+(:func:`mps_core.operators.number_density` with ``contact_distance``) and runs the model on
+those rows only, instead of a pass of its own over every pair.
 """
 
 from __future__ import annotations
@@ -20,21 +25,22 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from mps_core.jit import PARALLEL
+from mps_core.jit import PARALLEL, SERIAL
 from mps_core.neighbours import dist2
 from mps_core.particles import FLUID
 
 
 @njit(**PARALLEL)
-def collision_impulses(x, v, kind, start, index, distance, restitution, dv):
-    """dv[i] = Σ_j velocity change of particle i (FLUID only) from its close approaches;
-    returns the number of colliding (i, j) entries."""
-    n, d = x.shape
+def collision_impulses(x, v, kind, start, index, rows, distance, restitution, dv):
+    """dv[r] = Σ_j velocity change of particle ``rows[r]`` (FLUID only) from its close
+    approaches; returns the number of colliding (i, j) entries."""
+    d = x.shape[1]
     d2max = distance * distance
     hits = 0  # a reduction: no n-sized array per step
-    for i in prange(n):
+    for r in prange(rows.size):
+        i = rows[r]
         for k in range(d):
-            dv[i, k] = 0.0
+            dv[r, k] = 0.0
         if kind[i] != FLUID:
             continue
         for m in range(start[i], start[i + 1]):
@@ -42,38 +48,58 @@ def collision_impulses(x, v, kind, start, index, distance, restitution, dv):
             r2 = dist2(x, i, j, d)
             if r2 >= d2max or r2 == 0.0:
                 continue
-            r = math.sqrt(r2)
+            rr = math.sqrt(r2)
             vn = 0.0
             for k in range(d):
-                vn += (v[i, k] - v[j, k]) * (x[j, k] - x[i, k]) / r
+                vn += (v[i, k] - v[j, k]) * (x[j, k] - x[i, k]) / rr
             if vn <= 0.0:
                 continue
             f = (1.0 + restitution) * vn
             if kind[j] == FLUID:
                 f *= 0.5
             for k in range(d):
-                dv[i, k] -= f * (x[j, k] - x[i, k]) / r
+                dv[r, k] -= f * (x[j, k] - x[i, k]) / rr
             hits += 1
     return hits
 
 
 @njit(**PARALLEL)
-def apply_impulses(x, v, dv, dt):
-    n, d = x.shape
-    for i in prange(n):
+def apply_impulses(x, v, rows, dv, dt):
+    """v_i += Δv_i, r_i += dt Δv_i for the particles ``rows``."""
+    d = x.shape[1]
+    for r in prange(rows.size):
+        i = rows[r]
         for k in range(d):
-            v[i, k] += dv[i, k]
-            x[i, k] += dt * dv[i, k]
+            v[i, k] += dv[r, k]
+            x[i, k] += dt * dv[r, k]
 
 
 def collide(particles, start, index, distance: float, restitution: float, dt: float,
-            work: np.ndarray | None = None) -> int:
+            rows: np.ndarray | None = None) -> int:
     """Apply the collision model in place to ``particles`` (v and x); returns the number of
-    colliding pair entries. ``work`` is an optional (n, d) scratch array."""
-    if work is None or work.shape != particles.v.shape:
-        work = np.zeros_like(particles.v)
-    hits = collision_impulses(particles.x, particles.v, particles.kind, start, index,
-                              float(distance), float(restitution), work)
+    colliding pair entries. ``rows``: the particles that may collide (those with a
+    neighbour closer than ``distance``, e.g. the contact rows of
+    :func:`mps_core.operators.number_density`); default every fluid particle. The
+    others have no close pair, so the result is the same."""
+    if rows is None:
+        rows = np.flatnonzero(particles.kind == FLUID)
+    if rows.size == 0:
+        return 0
+    dv = np.empty((rows.size, particles.dim))
+    hits = collision_impulses(particles.x, particles.v, particles.kind, start, index, rows,
+                              float(distance), float(restitution), dv)
     if hits:
-        apply_impulses(particles.x, particles.v, work, dt)
+        apply_impulses(particles.x, particles.v, rows, dv, dt)
     return int(hits)
+
+
+@njit(**SERIAL)
+def mark_neighbourhoods(start, index, rows, out):
+    """out[i] = True for every particle ``rows[r]`` and every neighbour in its row (the
+    particles whose number density a move of ``rows`` can change; the list is
+    symmetric between particles that have rows)."""
+    for r in range(rows.size):
+        i = rows[r]
+        out[i] = True
+        for m in range(start[i], start[i + 1]):
+            out[index[m]] = True

@@ -71,24 +71,66 @@ def pair_weight(r2: float, re: float, re2: float) -> float:
 
 
 @njit(**FAST)
-def _number_density(x, start, index, re, out, dims):
+def _number_density(x, start, index, re, out, rows, masked, d2contact, contact, dims):
     d = len(dims)
     n = x.shape[0]
     re2 = re * re
+    flagged = 0  # a reduction: rows with a neighbour closer than the contact distance
     for i in prange(n):
+        if masked and not rows[i]:
+            continue
         s = 0.0
+        c = 0.0  # > 0 iff some r² < d2contact (a float sum: it vectorises with s)
         for m in range(start[i], start[i + 1]):
-            s += pair_weight(dist2(x, i, index[m], d), re, re2)
+            r2 = dist2(x, i, index[m], d)
+            s += pair_weight(r2, re, re2)
+            c += max(d2contact - r2, 0.0)
         out[i] = s
+        if d2contact > 0.0:
+            contact[i] = c > 0.0
+            flagged += 1 if c > 0.0 else 0
+    return flagged
 
 
-def number_density(x, start, index, re, out):
-    """n_i = Σ_j w(|r_ij|)."""
-    _number_density(x, start, index, re, out, DIMS[x.shape[1]])
+def number_density(x, start, index, re, out, rows=None, contact_distance=0.0,
+                   contact=None) -> int:
+    """n_i = Σ_j w(|r_ij|), for the particles where ``rows[i]`` (bool; default all; the
+    others keep their ``out``). With ``contact_distance`` > 0 the same pass sets
+    ``contact[i]`` (bool) where a neighbour lies closer than that (or at the same point),
+    the candidates of the collision model, and returns how many rows have one (else 0).
+    One compiled loop serves every call, so a row gets the same n whichever the call."""
+    masked = rows is not None
+    d2 = 0.0
+    if contact_distance > 0.0:
+        if contact is None or contact.shape[0] != x.shape[0]:
+            raise ValueError("contact_distance needs a bool contact array of one entry "
+                             "per particle")
+        # a hair wider than the collision test, whose r² may round the other way
+        d2 = float(contact_distance) ** 2 * (1.0 + 1e-9)
+    return int(_number_density(x, start, index, re, out, rows if masked else _NO_MASK,
+                               masked, d2, contact if d2 > 0.0 else _NO_MASK,
+                               DIMS[x.shape[1]]))
 
 
 @njit(**FAST)
-def _pressure_gradient(x, p, start, index, re, n0, active, form, out, include, masked, dims):
+def _neighbour_min_pressure(x, p, start, index, re, active, include, masked, out, dims):
+    d = len(dims)
+    re2 = re * re
+    for i in prange(x.shape[0]):
+        p_ref = p[i]
+        if active[i]:
+            for m in range(start[i], start[i + 1]):
+                j = index[m]
+                counted = dist2(x, i, j, d) < re2
+                if masked:
+                    counted = counted & include[j]
+                p_ref = min(p_ref, p[j] if counted else p_ref)
+        out[i] = p_ref
+
+
+@njit(**FAST)
+def _pressure_gradient(x, p, start, index, re, n0, active, p_min, use_min, out, include,
+                       masked, dims):
     d = len(dims)
     n = x.shape[0]
     coef = d / n0
@@ -98,15 +140,7 @@ def _pressure_gradient(x, p, start, index, re, n0, active, form, out, include, m
         a1 = 0.0
         a2 = 0.0
         if active[i]:
-            p_ref = p[i]
-            if form == 1:
-                for m in range(start[i], start[i + 1]):
-                    j = index[m]
-                    counted = dist2(x, i, j, d) < re2
-                    if masked:
-                        counted = counted & include[j]
-                    p_ref = min(p_ref, p[j] if counted else p_ref)
-            shift = p_ref if form == 1 else -p[i]
+            shift = p_min[i] if use_min else -p[i]
             for m in range(start[i], start[i + 1]):
                 j = index[m]
                 d0 = x[j, 0] - x[i, 0]
@@ -131,11 +165,22 @@ def _pressure_gradient(x, p, start, index, re, n0, active, form, out, include, m
 
 
 def pressure_gradient(x, p, start, index, re, n0, active, form, out, include=None):
-    """<∇P>_i; ``form`` 0: (P_j + P_i) (E-MPS), 1: (P_j - min_j P_j) (SI-MPS)."""
+    """<∇P>_i; ``form`` 0: (P_j + P_i) (E-MPS), 1: (P_j - min_j P_j) (SI-MPS).
+
+    The SI-MPS minimum (over the neighbours within re, P_i included) is a pass of its own:
+    with it inside the gradient kernel, the runtime form and mask flags together keep LLVM
+    from vectorising the pair loop (3.9 against 2.4 ns per list entry, 1 thread)."""
     masked = include is not None
     inc = include if masked else _NO_MASK
-    _pressure_gradient(x, p, start, index, re, n0, active, int(form), out, inc, masked,
-                       DIMS[x.shape[1]])
+    dims = DIMS[x.shape[1]]
+    use_min = int(form) == 1
+    if use_min:
+        p_min = np.empty(x.shape[0])
+        _neighbour_min_pressure(x, p, start, index, re, active, inc, masked, p_min, dims)
+    else:
+        p_min = _NO_PRESSURE
+    _pressure_gradient(x, p, start, index, re, n0, active, p_min, use_min, out, inc,
+                       masked, dims)
 
 
 @njit(**FAST)
@@ -187,5 +232,6 @@ def laplacian(x, f, start, index, re, n0, lam0, active, out, include=None):
 
 
 _NO_MASK = np.ones(1, dtype=np.bool_)
+_NO_PRESSURE = np.zeros(1)
 #: DIMS[d]: a tuple of length d, the argument that compiles a kernel for d dimensions
 DIMS = tuple((0,) * k for k in range(5))

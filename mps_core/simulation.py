@@ -28,7 +28,7 @@ from collections.abc import Callable
 import numpy as np
 
 from mps_core import jit
-from mps_core.collision import collide
+from mps_core.collision import collide, mark_neighbourhoods
 from mps_core.neighbours import (
     NeighbourList,
     NeighbourSearch,
@@ -38,6 +38,7 @@ from mps_core.schemes import Scheme, StepState, get_scheme
 from mps_core.schemes import kernels as sk
 from mps_core.timestep import check_fixed_dt, stable_dt
 
+_NO_ROWS = np.zeros(0, dtype=np.int64)
 PHASES = ("viscosity", "collision", "pressure", "pressure_gradient", "neighbour", "other")
 
 
@@ -80,6 +81,26 @@ class StepLoop:
 
     def _add_collisions(self, hits: int) -> None:
         self.collisions += hits
+
+    @property
+    def _contact_distance(self) -> float:
+        return self.params.collision_distance * self.params.l0
+
+    def _contact_mask(self, n: int) -> np.ndarray:
+        """The step's bool array of collision candidates (one per particle, kept)."""
+        mask = getattr(self, "_contact", None)
+        if mask is None or mask.size != n:
+            mask = self._contact = np.zeros(n, dtype=np.bool_)
+        return mask
+
+    def _number_density_after_collisions(self, particles: Particles, st, rows) -> None:
+        """n* again where the collisions can have changed it: the rows that collided and
+        their neighbours (the same kernel, so the others keep the very same n*). A
+        distributed driver recomputes every row (a moved ghost is in no row of its own)."""
+        mask = self._contact_mask(particles.size)
+        mask[:] = False
+        mark_neighbourhoods(st.start, st.index, rows, mask)
+        self.scheme.number_density(particles, st, rows=mask)
 
     def _start_clock(self, phases) -> None:
         """Time, step, dt and counters at zero, a timer per phase."""
@@ -144,25 +165,44 @@ class StepLoop:
         self._refresh(pt, ("x", "v"))  # u*, r* of the ghosts
         t4 = clock()
 
-        if p.collision:  # its scratch is the scheme's vector work array (free until the
-            # pressure gradient fills it)
-            work = self.scheme._vector_work(pt.size, pt.dim)
-            self._add_collisions(collide(pt, st.start, st.index, p.collision_distance * p.l0,
-                                         p.restitution, dt, work))
+        moved = 0.0
+        if p.collision:
+            # the pressure phase's n* and the collision candidates in one pass; the model
+            # runs on the rows with a close pair only, so n* is stale only around them
+            t_nd = clock()
+            contact = self._contact_mask(pt.size)
+            ncontact = self.scheme.number_density(pt, st, contact_distance=self._contact_distance,
+                                                  contact=contact)
+            t_nd = clock() - t_nd
+            timers["pressure"] += t_nd
+            rows = np.flatnonzero(contact) if ncontact else _NO_ROWS
+            hits = collide(pt, st.start, st.index, self._contact_distance, p.restitution, dt,
+                           rows=rows) if rows.size else 0
+            self._add_collisions(hits)
+            moved = self._global_max(float(hits))  # did any rank move a particle?
+            st.n_ready = True
+            t4 += t_nd
         t5, nested = clock(), self._nested_s()
         timers["collision"] += t5 - t4
 
-        if self._need_rebuild():
+        rebuild = self._need_rebuild()
+        if rebuild:
             st = None  # let the old lists go before the new ones are allocated
             self._rebuild()
-            st = self._state
-        elif p.collision:
-            self._refresh(pt, ("x", "v"))  # the collisions moved owned rows
+            st = self._state  # a new list: n* from it, in its order (n_ready is False)
         t6 = clock()
         timers["neighbour"] += t6 - t5 - (self._nested_s() - nested)
+        if moved > 0.0 and not rebuild:
+            nested = self._nested_s()
+            self._refresh(pt, ("x", "v"))  # the collisions moved owned rows
+            self._number_density_after_collisions(pt, st, rows)
+            t7 = clock()
+            timers["collision"] += t7 - t6 - (self._nested_s() - nested)
+            t6 = t7
 
         nested = self._nested_s()
         self.scheme.pressure(pt, st, dt)
+        st.n_ready = False  # the positions move on
         t7 = clock()
         timers["pressure"] += t7 - t6 - (self._nested_s() - nested)
 

@@ -11,7 +11,9 @@ One E-MPS step on each rank (``[...]`` the communication, every call collective)
                     on any rank [Allreduce max]) and after the collisions ('auto')
     dt             [Allreduce max |u| over the owned fluid] -> mps_core.timestep.stable_dt
     viscosity      Scheme.viscosity_and_gravity on the owned rows: u*, r*    [halo x, v]
-    collision      mps_core.collision.collide on the owned rows              [halo x, v]
+    collision      n* of the owned rows and their collision candidates in one pass, then
+                   mps_core.collision.collide on the candidates [Allreduce max of the hits;
+                   when any rank moved a particle: halo x, v and n* of every owned row]
     pressure       Scheme.pressure: n*, P on the owned rows [E-MPS: halo p before the
                    smoothing; SI-MPS: halo n, then the distributed CG of
                    mps_core.parallel.ppe, one halo refresh and Allreduce dots per iteration]
@@ -90,9 +92,10 @@ def share_of(particles: Particles, rank: int, size: int) -> Particles:
 #: cost of one list entry in the pair passes of a step, by kind id (FLUID, WALL, DUMMY,
 #: RIGID, BUFFER), in ns of this machine's single core (3D dam break, re = 2.1 l0, 65k
 #: particles, benchmarks/mps_scaling.py's case): a fluid row is read by the viscosity
-#: (4.5), collision (3.6), number density (4) and pressure gradient (5) passes, a wall row by
-#: the number density, a dummy row by the search for its wall particle at each build
-ENTRY_PASSES = np.array([18, 4, 2, 4, 4], dtype=np.int64)
+#: (4.5), number density with the collision candidates (4.5) and pressure gradient (5)
+#: passes (the collision model itself runs on a few candidate rows), a wall row by the
+#: number density, a dummy row by the search for its wall particle at each build
+ENTRY_PASSES = np.array([14, 4, 2, 4, 4], dtype=np.int64)
 #: cost of one list entry in a build (count and fill scans of ~6.5 candidates per entry
 #: each, untrimmed), ns
 ENTRY_BUILD = 22
@@ -373,6 +376,13 @@ class ParallelSimulation(StepLoop):
 
     def _add_collisions(self, hits: int) -> None:
         self._collisions_local += hits  # summed over the ranks by the next check
+
+    def _number_density_after_collisions(self, particles: Particles, st, rows) -> None:
+        """n* of every row again: a ghost that its owner's collisions moved is in no row
+        of this rank, so the rows it changed are not known here."""
+        st.n_ready = False
+        self.scheme.number_density(particles, st)
+        st.n_ready = True
 
     # neighbour lists ----------------------------------------------------------------------
     def _rebuild(self, at_build: bool = False) -> None:

@@ -64,6 +64,9 @@ class StepState:
     ops: OperatorContext  #: the list, the mask of non-dummy neighbours, reference values
     dummy: np.ndarray  #: bool, DUMMY particles
     dummy_wall: np.ndarray  #: nearest WALL particle of each dummy (-1: none / not a dummy)
+    #: ``particles.n`` already holds n* at the current positions (the collision phase's
+    #: pass computed it): the pressure phase does not compute it again
+    n_ready: bool = False
 
     @classmethod
     def build(cls, particles, start, index, refs,
@@ -139,9 +142,17 @@ class Scheme:
             lap[:] = 0.0
         kernels.predictor(particles.x, particles.v, lap, p.gravity_at(time), p.nu, dt, st.moving)
 
-    def number_density(self, particles, st: StepState) -> None:
-        """n* at r* over every neighbour (dummies included)."""
-        number_density(particles.x, st.start, st.index, self.params.re, particles.n)
+    def number_density(self, particles, st: StepState, rows: np.ndarray | None = None,
+                       contact_distance: float = 0.0,
+                       contact: np.ndarray | None = None) -> int:
+        """n* at r* over every neighbour (dummies included), unless the step already has
+        it (``st.n_ready``); ``rows``, ``contact_distance``, ``contact``: as
+        :func:`mps_core.operators.number_density` (returns its count of contact rows)."""
+        if st.n_ready and rows is None and contact is None:
+            return 0
+        return number_density(particles.x, st.start, st.index, self.params.re, particles.n,
+                              rows=rows, contact_distance=contact_distance,
+                              contact=contact)
 
     def pressure(self, particles, st: StepState, dt: float) -> None:
         """Set ``particles.p`` (and ``particles.n``) at r* (pressure phase)."""
