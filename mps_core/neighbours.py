@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from mps_core.jit import FAST, PARALLEL, SERIAL
+from mps_core.jit import FAST, FAST_INLINE, PARALLEL, SERIAL
 
 
 @dataclass
@@ -186,10 +186,11 @@ def _slab_gap(v, lo, side, c):
     return max(low - v, 0.0, v - low - side)
 
 
-@njit(**FAST)
-def _scan_direct(x, bucket, counter, shape, lo, side, radius2, trim, slabs, rows, start,
-                 index, fill, dims):
-    """Count (fill=False) or write (fill=True) neighbours of bucket-sorted particles.
+@njit(**FAST_INLINE)
+def _scan_row(x, i, bucket, counter, shape, lo, side, radius2, trim, slabs, fill, scratch,
+              d):
+    """Neighbours of bucket-sorted particle i: their number and, with ``fill``, their rows
+    in ``scratch[:m]`` (grown when needed; returned with the count).
 
     Buckets are numbered x-fastest, so the three buckets bx-1..bx+1 of a (y, z) row hold
     one contiguous run of particles ``counter[b(bx-1)] .. counter[b(bx+1) + 1]``: 3^(d-1)
@@ -198,60 +199,114 @@ def _scan_direct(x, bucket, counter, shape, lo, side, radius2, trim, slabs, rows
     :func:`slab_counter`) a run is cut, by two lookups, to the slabs that meet
     |x_j - x_i| <= h, the half chord of the search sphere over the row's (y, z) slab,
     h² = R² - gap_y² - gap_z²: a row the sphere misses is skipped, and about 40 % of the
-    candidates go (re = 2.1 l0). The count is branch-free; the fill writes every candidate into a
-    per-block scratch buffer and advances only past the hits, then copies them out.
-    ``rows`` (empty: every row) masks the rows to list; the others stay empty."""
-    d = len(dims)
-    n = x.shape[0]
+    candidates go (re = 2.1 l0). The count is branch-free; the fill writes every candidate
+    into the scratch and advances only past the hits."""
     rz = 1 if d == 3 else 0
     per_slab = SLABS / side
     nkeys = shape[0] * SLABS
+    bx, by, bz = _decompose(bucket[i], shape)
+    lo_x = max(bx - 1, 0)
+    hi_x = min(bx + 1, shape[0] - 1)
+    m = 0
+    for cz in range(max(bz - rz, 0), min(bz + rz, shape[2] - 1) + 1):
+        gz = _slab_gap(x[i, 2], lo[2], side, cz) if d == 3 else 0.0
+        for cy in range(max(by - 1, 0), min(by + 1, shape[1] - 1) + 1):
+            row = shape[0] * (cy + shape[1] * cz)
+            if trim:
+                gy = _slab_gap(x[i, 1], lo[1], side, cy)
+                h2 = radius2 - gy * gy - gz * gz
+                if h2 <= 0.0:
+                    continue
+                h = math.sqrt(h2)
+                k0 = x_key(x[i, 0] - h, lo[0], per_slab, nkeys)
+                k1 = x_key(x[i, 0] + h, lo[0], per_slab, nkeys)
+                a = slabs[row * SLABS + k0]
+                e = slabs[row * SLABS + k1 + 1]
+            else:
+                a = counter[row + lo_x]
+                e = counter[row + hi_x + 1]
+            if fill:
+                if m + e - a > scratch.size:
+                    grown = np.empty(2 * (m + e - a), dtype=np.int32)
+                    grown[:m] = scratch[:m]
+                    scratch = grown
+                for j in range(a, e):
+                    scratch[m] = j
+                    m += (dist2(x, i, j, d) < radius2) & (j != i)
+            else:
+                hits = 0
+                for j in range(a, e):
+                    hits += (dist2(x, i, j, d) < radius2) & (j != i)
+                m += hits
+    return m, scratch
+
+
+@njit(**FAST)
+def _scan_direct(x, bucket, counter, shape, lo, side, radius2, trim, slabs, rows, start,
+                 index, fill, dims):
+    """Count (fill=False: ``start[i + 1]``) or write (fill=True: at ``start[i]``) the
+    neighbours of bucket-sorted particles (:func:`_scan_row`), in blocks of particles
+    that share a scratch buffer. ``rows`` (empty: every row) masks the rows to list; the
+    others stay empty."""
+    d = len(dims)
+    n = x.shape[0]
     nblocks = (n + _BLOCK - 1) // _BLOCK
     for blk in prange(nblocks):
         scratch = np.empty(_SCRATCH if fill else 0, dtype=np.int32)
         for i in range(blk * _BLOCK, min(n, (blk + 1) * _BLOCK)):
             if rows.size and not rows[i]:
                 continue  # start[i + 1] stays 0
-            bx, by, bz = _decompose(bucket[i], shape)
-            lo_x = max(bx - 1, 0)
-            hi_x = min(bx + 1, shape[0] - 1)
-            m = 0
-            for cz in range(max(bz - rz, 0), min(bz + rz, shape[2] - 1) + 1):
-                gz = _slab_gap(x[i, 2], lo[2], side, cz) if d == 3 else 0.0
-                for cy in range(max(by - 1, 0), min(by + 1, shape[1] - 1) + 1):
-                    row = shape[0] * (cy + shape[1] * cz)
-                    if trim:
-                        gy = _slab_gap(x[i, 1], lo[1], side, cy)
-                        h2 = radius2 - gy * gy - gz * gz
-                        if h2 <= 0.0:
-                            continue
-                        h = math.sqrt(h2)
-                        k0 = x_key(x[i, 0] - h, lo[0], per_slab, nkeys)
-                        k1 = x_key(x[i, 0] + h, lo[0], per_slab, nkeys)
-                        a = slabs[row * SLABS + k0]
-                        e = slabs[row * SLABS + k1 + 1]
-                    else:
-                        a = counter[row + lo_x]
-                        e = counter[row + hi_x + 1]
-                    if fill:
-                        if m + e - a > scratch.size:
-                            grown = np.empty(2 * (m + e - a), dtype=np.int32)
-                            grown[:m] = scratch[:m]
-                            scratch = grown
-                        for j in range(a, e):
-                            scratch[m] = j
-                            m += (dist2(x, i, j, d) < radius2) & (j != i)
-                    else:
-                        hits = 0
-                        for j in range(a, e):
-                            hits += (dist2(x, i, j, d) < radius2) & (j != i)
-                        m += hits
+            m, scratch = _scan_row(x, i, bucket, counter, shape, lo, side, radius2, trim,
+                                   slabs, fill, scratch, d)
             if fill:
                 s0 = start[i]
                 for q in range(m):
                     index[s0 + q] = scratch[q]
             else:
                 start[i + 1] = m
+
+
+@njit(**FAST)
+def _scan_chunk(x, bucket, counter, shape, lo, side, radius2, trim, slabs, rows, i0, i1,
+                cap, buf, counts, dims):
+    """One pass over the rows i0 .. i1 - 1: the neighbours of row i in
+    ``buf[(i - i0) cap:]`` (the first ``cap`` of them) and their number in
+    ``counts[i - i0]`` (a count above ``cap``: the row is written later, at its place)."""
+    d = len(dims)
+    nblocks = (i1 - i0 + _BLOCK - 1) // _BLOCK
+    for blk in prange(nblocks):
+        scratch = np.empty(_SCRATCH, dtype=np.int32)
+        for i in range(i0 + blk * _BLOCK, min(i1, i0 + (blk + 1) * _BLOCK)):
+            if rows.size and not rows[i]:
+                counts[i - i0] = 0
+                continue
+            m, scratch = _scan_row(x, i, bucket, counter, shape, lo, side, radius2, trim,
+                                   slabs, True, scratch, d)
+            counts[i - i0] = m
+            base = (i - i0) * cap
+            for q in range(min(m, cap)):
+                buf[base + q] = scratch[q]
+
+
+@njit(**SERIAL)
+def _chunk_starts(counts, i0, i1, start):
+    """start[i + 1] = start[i] + counts[i - i0] over the chunk; returns its end."""
+    for i in range(i0, i1):
+        start[i + 1] = start[i] + counts[i - i0]
+    return start[i1]
+
+
+@njit(**PARALLEL)
+def _place_chunk(buf, counts, cap, i0, i1, start, index):
+    """Copy the chunk's rows from ``buf`` to their place in ``index`` (rows longer than
+    ``cap`` are left for :func:`_scan_direct`)."""
+    for i in prange(i0, i1):
+        m = counts[i - i0]
+        if m <= cap:
+            base = (i - i0) * cap
+            s0 = start[i]
+            for q in range(m):
+                index[s0 + q] = buf[base + q]
 
 
 @njit(inline="always", **SERIAL)
@@ -411,6 +466,7 @@ class NeighbourList:
     index: np.ndarray
     radius: float
     storage: np.ndarray | None = None  #: the array ``index`` is a view of (reusable)
+    max_row: int = -1  #: entries of the longest row (-1: found from ``start``)
 
     def __post_init__(self) -> None:
         if self.storage is None:
@@ -418,10 +474,26 @@ class NeighbourList:
             whole = (isinstance(base, np.ndarray) and base.ndim == 1
                      and base.dtype == self.index.dtype)
             self.storage = base if whole else self.index
+        if self.max_row < 0:
+            self.max_row = int(_longest_row(self.start)) if self.start.size > 1 else 0
 
     @property
     def pairs(self) -> int:
         return int(self.start[-1])
+
+
+@njit(**SERIAL)
+def _longest_row(start):
+    top = 0
+    for i in range(start.size - 1):
+        top = max(top, start[i + 1] - start[i])
+    return top
+
+
+#: entries of the one-pass build's chunk buffer (4 MiB of int32: it stays in cache)
+CHUNK_ENTRIES = 1 << 20
+#: row capacity of that buffer above the longest row of the last list
+ROW_MARGIN = 16
 
 
 def build_direct(x: np.ndarray, grid: BucketGrid, radius: float,
@@ -432,8 +504,9 @@ def build_direct(x: np.ndarray, grid: BucketGrid, radius: float,
     ``trim=True`` when the particles are also sorted by x within each bucket, as
     :func:`bucket_order` sorts them: the same list, from fewer candidates). ``reuse``: a
     list no longer needed whose arrays are written over when large enough (no fresh pages
-    to fault in, no freed block left in the heap). ``rows`` (boolean, optional): list only
-    these rows, the others are empty (a rank's owned rows among its ghosts)."""
+    to fault in, no freed block left in the heap); its longest row also sizes the one-pass
+    build (:func:`_build_one_pass`). ``rows`` (boolean, optional): list only these rows,
+    the others are empty (a rank's owned rows among its ghosts)."""
     n = x.shape[0]
     rows = _row_mask(rows, n)
     if reuse is not None and reuse.start.size == n + 1:
@@ -441,7 +514,6 @@ def build_direct(x: np.ndarray, grid: BucketGrid, radius: float,
         start[:] = 0
     else:
         start = np.zeros(n + 1, dtype=np.int64)
-    dummy = np.zeros(0, dtype=np.int32)
     d = (0,) * x.shape[1]
     lo = np.zeros(3)
     lo[: x.shape[1]] = grid.lo
@@ -457,7 +529,9 @@ def build_direct(x: np.ndarray, grid: BucketGrid, radius: float,
         del keys
     args = (x, bucket, counter, grid.shape, lo, float(grid.side), radius * radius, trim,
             slabs, rows)
-    _scan_direct(*args, start, dummy, False, d)
+    if reuse is not None and reuse.max_row > 0 and n > 0:
+        return _build_one_pass(args, n, start, reuse, radius, d)
+    _scan_direct(*args, start, np.zeros(0, dtype=np.int32), False, d)
     np.cumsum(start, out=start)
     total = int(start[-1])
     if reuse is not None and reuse.storage.size >= total:
@@ -467,6 +541,42 @@ def build_direct(x: np.ndarray, grid: BucketGrid, radius: float,
     index = storage[:total]
     _scan_direct(*args, start, index, True, d)
     return NeighbourList(start=start, index=index, radius=radius, storage=storage)
+
+
+def _build_one_pass(args, n, start, reuse, radius, d) -> NeighbourList:
+    """The list in one scan instead of a count and a fill: chunks of rows are scanned into
+    a cache-sized buffer with ``cap`` = the last list's longest row + ``ROW_MARGIN``
+    entries per row, then placed (the chunk's starts follow from its counts); a longer
+    row is rescanned at its place at the end. The same list as the two scans, entry for
+    entry, at about half the scanning."""
+    cap = int(reuse.max_row) + ROW_MARGIN
+    chunk = max(_BLOCK, CHUNK_ENTRIES // cap)
+    buf = np.empty(chunk * cap, dtype=np.int32)
+    counts = np.empty(chunk, dtype=np.int64)
+    storage = reuse.storage
+    longest, long_rows = 0, []
+    start[0] = 0
+    for i0 in range(0, n, chunk):
+        i1 = min(n, i0 + chunk)
+        _scan_chunk(*args, i0, i1, cap, buf, counts, d)
+        end = int(_chunk_starts(counts, i0, i1, start))
+        if end > storage.size:  # grow, keeping the rows placed so far
+            grown = np.empty(end + end // 8 + 1024, dtype=np.int32)
+            grown[:start[i0]] = storage[:start[i0]]
+            storage = grown
+        _place_chunk(buf, counts, cap, i0, i1, start, storage)
+        top = int(counts[:i1 - i0].max())
+        longest = max(longest, top)
+        if top > cap:
+            long_rows.append(i0 + np.flatnonzero(counts[:i1 - i0] > cap))
+    del buf
+    total = int(start[n])
+    if long_rows:
+        mask = np.zeros(n, dtype=np.bool_)
+        mask[np.concatenate(long_rows)] = True
+        _scan_direct(*args[:-1], mask, start, storage, True, d)
+    return NeighbourList(start=start, index=storage[:total], radius=radius, storage=storage,
+                         max_row=longest)
 
 
 def _row_mask(rows: np.ndarray | None, n: int) -> np.ndarray:

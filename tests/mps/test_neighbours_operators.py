@@ -66,6 +66,39 @@ def test_trimmed_direct_scan_finds_exactly_the_neighbours(dim, box):
         assert set(nl.index[nl.start[i]:nl.start[i + 1]].tolist()) == set(near) - {i}
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("longest", [None, 4])
+def test_one_pass_build_gives_the_two_pass_list_entry_for_entry(dim, longest):
+    """A rebuild that reuses the last list scans once into chunks of rows sized by that
+    list's longest row, instead of counting and then filling: the same start and index
+    arrays, also when rows outgrow the chunk capacity (rescanned at their place), across
+    several chunks, with masked rows and with a storage that must grow."""
+    import mps_core.neighbours as nb
+
+    rng = np.random.default_rng(5 + dim)
+    x = rng.uniform(0.0, 1.0, (5000 if dim == 2 else 6000, dim))
+    radius = 0.05 if dim == 2 else 0.12
+    p = Particles.from_positions(x)
+    search = NeighbourSearch(x.min(0), x.max(0), radius)
+    search.update(p)
+    rows = rng.uniform(size=p.size) < 0.8
+    args = (p.x, search.grid, radius, search.bucket, search.counter)
+    two = nb.build_direct(*args, trim=True, rows=rows)
+    assert two.pairs > 0
+    old = nb.NeighbourList(two.start.copy(), two.index[: two.pairs // 2].copy(), radius,
+                           max_row=-1 if longest is None else longest)
+    chunk = nb.CHUNK_ENTRIES
+    try:
+        nb.CHUNK_ENTRIES = 64 * 40  # several chunks of rows
+        one = nb.build_direct(*args, trim=True, rows=rows, reuse=old)
+    finally:
+        nb.CHUNK_ENTRIES = chunk
+    assert np.array_equal(one.start, two.start)
+    assert np.array_equal(one.index, two.index)
+    assert one.max_row == int(np.diff(two.start).max())
+    assert np.all(np.diff(two.start)[~rows] == 0)
+
+
 def test_counting_sort_gives_the_seed_counter_array():
     # the seed's example: buckets 0..3 holding 2, 1, 0, 3 particles
     bucket = np.array([3, 0, 1, 3, 0, 3])
