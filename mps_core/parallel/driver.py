@@ -51,6 +51,7 @@ import numpy as np
 from mps_core import jit
 from mps_core.neighbours import (
     BucketGrid,
+    NeighbourList,
     build_direct,
     build_indirect,
     nearest_of_kind_direct,
@@ -390,7 +391,10 @@ class ParallelSimulation(StepLoop):
         the current positions, or at the stored build positions (``at_build``: a restart
         in 'auto' mode rebuilds the list of the uninterrupted run without moving anyone)."""
         pt = self.particles
-        self._state = None  # let the old lists go before the new ones are allocated
+        # the old list is written over by the new one (and sizes its one-pass build)
+        spare = None if self._state is None else NeighbourList(
+            self._state.start, self._state.index, self.params.list_radius)
+        self._state = None
         t0 = _time.perf_counter()
         if at_build:
             pt.extra["x_now"] = pt.x
@@ -429,7 +433,7 @@ class ParallelSimulation(StepLoop):
             # rows of the owned particles but the dummies (as Simulation: their walls by a
             # scan); ghost rows stay empty; the same in the 'indirect' branch
             nl = build_direct(pt.x, self.grid, p.list_radius, self.dec.bucket, self.dec.counter,
-                              rows=owned & (pt.kind != DUMMY))
+                              rows=owned & (pt.kind != DUMMY), reuse=spare)
             walls = nearest_of_kind_direct(pt.x, pt.kind, self.grid, self.dec.bucket,
                                            self.dec.counter, p.list_radius, DUMMY, WALL)
         else:
@@ -438,7 +442,7 @@ class ParallelSimulation(StepLoop):
             walls = nearest_of_kind_indirect(pt.x, pt.kind, self.grid, self.dec.bucket,
                                              p.list_radius, DUMMY, WALL)
         start, index = nl.start, nl.index
-        del nl
+        del nl, spare
         if isinstance(self.cost, PairLoad):
             share = 1.0 if self.params.rebuild == "step" else \
                 (self.rebuilds + 1) / max(self.step_count + 1, 1)
