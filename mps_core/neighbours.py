@@ -425,6 +425,20 @@ def bucket_order(x: np.ndarray, bucket: np.ndarray, grid: BucketGrid):
 
 
 @njit(**SERIAL)
+def remap_rows(order, rows, out):
+    """out[k] = the new row of particle ``rows[order[k]]`` after the reordering ``order``
+    (new particle k is old ``order[k]``; -1 stays -1): an array of row numbers carried
+    through a reordering."""
+    n = order.size
+    new_row = np.empty(n, dtype=np.int32)
+    for k in range(n):
+        new_row[order[k]] = k
+    for k in range(n):
+        r = rows[order[k]]
+        out[k] = new_row[r] if r >= 0 else -1
+
+
+@njit(**SERIAL)
 def sorted_buckets(counter, out):
     """out[counter[b]:counter[b + 1]] = b: the bucket of every row after the counting sort
     (what ``bucket[order]`` gives, written into an array that is free again)."""
@@ -623,6 +637,7 @@ class NeighbourSearch:
         self.counter = np.zeros(0, dtype=np.int64)
         self.outside = 0
         self._spare: NeighbourList | None = None  # the last list, rewritten by the next
+        self.carried: np.ndarray | None = None  #: the ``carry`` array of the last update
 
     def nearest(self, particles, source_kind: int, target_kind: int) -> np.ndarray:
         """The nearest ``target_kind`` particle in the list radius of every
@@ -639,12 +654,16 @@ class NeighbourSearch:
         self._spare = nl
 
     def update(self, particles, skip_kind: int | None = None,
-               at: str | None = None) -> NeighbourList:
+               at: str | None = None, carry: np.ndarray | None = None) -> NeighbourList:
         """Bucket the particles (reordering them in 'direct' mode) and build the list;
         the rows of particles of ``skip_kind`` stay empty (the dummies: no kernel reads
         their rows; their walls come from :meth:`nearest`). ``at``: the ``extra`` array
         of positions to bucket and list at instead of ``x`` (a restart rebuilds the list
-        of the last build at the stored build positions)."""
+        of the last build at the stored build positions). ``carry``: an int32 array of
+        row numbers per particle (-1: none) that must follow the reordering, e.g. the
+        dummies' wall particles; afterwards :attr:`carried` holds it in the new order,
+        pointing at the new rows."""
+        self.carried = None
         x = particles.x if at is None else particles.extra[at]
         n = x.shape[0]
         # the last update's bucket array is written over: one n-sized bucket array in all
@@ -656,6 +675,9 @@ class NeighbourSearch:
             self.counter = None  # the last one goes before the new one (grid-sized)
             order, counter = bucket_order(x, bucket, self.grid)
             particles.permute(order)
+            if carry is not None:
+                self.carried = np.empty(n, dtype=np.int32)
+                remap_rows(order, carry, self.carried)
             del order
             x = particles.x if at is None else particles.extra[at]  # the permuted array
             sorted_buckets(counter, bucket)
@@ -667,4 +689,5 @@ class NeighbourSearch:
             return build_direct(x, self.grid, self.radius, self.bucket, counter,
                                 trim=self.outside == 0, reuse=spare, rows=rows)
         rows = None if skip_kind is None else particles.kind != skip_kind
+        self.carried = carry  # no reordering
         return build_indirect(x, self.grid, self.radius, bucket, rows=rows)

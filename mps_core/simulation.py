@@ -261,6 +261,7 @@ class Simulation(StepLoop):
         self._start_clock(PHASES)
         self.counts = self._kind_counts()
         self._state: StepState | None = None
+        self._walls: np.ndarray | None = None  # each dummy's wall row, carried by rebuilds
         self._check(phase="initial state")
 
     # setup ------------------------------------------------------------------------------
@@ -295,15 +296,26 @@ class Simulation(StepLoop):
                                               self.search.radius))
         self._state = None
         x_build = pt.extra.pop("x_build", None)  # not worth reordering: overwritten below
-        # no rows for the dummies (no kernel reads them), their walls by a scan
-        nl = self.search.update(pt, skip_kind=DUMMY)
+        # no rows for the dummies (no kernel reads them), their walls by a scan at the
+        # first build; walls and dummies never move and the sorts are stable, so later
+        # builds carry each dummy's wall through the reordering (the scan's choice, ties
+        # included: the first in the stencil order, which the walls keep)
+        walls, self._walls = self._walls, None
+        nl = self.search.update(pt, skip_kind=DUMMY,
+                                carry=walls if walls is not None and walls.size == pt.size
+                                else None)
+        del walls
         if self._track_build:
             if x_build is not None and x_build.shape == pt.x.shape:
                 x_build[:] = pt.x
                 pt.extra["x_build"] = x_build
             else:
                 pt.extra["x_build"] = pt.x.copy()
-        walls = self.search.nearest(pt, DUMMY, WALL)
+        walls = self.search.carried
+        self.search.carried = None
+        if walls is None:
+            walls = self.search.nearest(pt, DUMMY, WALL)
+        self._walls = walls
         self._state = StepState.build(pt, nl.start, nl.index, self.scheme.refs, walls)
         self.rebuilds += 1
 
@@ -313,7 +325,7 @@ class Simulation(StepLoop):
         dummies never move, so the dummies' walls are found at either)."""
         pt = self.particles
         nl = self.search.update(pt, skip_kind=DUMMY, at="x_build")
-        walls = self.search.nearest(pt, DUMMY, WALL)
+        walls = self._walls = self.search.nearest(pt, DUMMY, WALL)
         self._state = StepState.build(pt, nl.start, nl.index, self.scheme.refs, walls)
 
     def _need_rebuild(self) -> bool:
@@ -414,5 +426,6 @@ class Simulation(StepLoop):
         self._restore_clock(state)
         self.counts = self._kind_counts()
         self._state = None
+        self._walls = None  # other particles: found again by a scan
         if self.params.rebuild == "auto":
             self._restore_lists()

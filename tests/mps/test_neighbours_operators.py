@@ -138,3 +138,31 @@ def test_original_operators_are_exact_on_the_regular_lattice_for_low_order_field
                       grad)
     np.testing.assert_allclose(grad[interior, 0], 3.0, rtol=1e-10)
     np.testing.assert_allclose(grad[interior, 1:], 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("rebuild", ["step", "auto"])
+def test_dummies_walls_carried_through_rebuilds_are_the_scans_choice(rebuild):
+    """The dummies' wall particles are found by a bucket scan at the first build and then
+    carried through every reordering (walls and dummies never move and the sorts are
+    stable): after a 2D dam break has rebuilt its list many times and reordered its
+    particles, they are the walls a fresh scan picks, ties included."""
+    from mps_core.geometry import dam_break
+    from mps_core.params import Params
+    from mps_core.particles import DUMMY, WALL
+    from mps_core.simulation import Simulation
+
+    l0 = 0.02
+    params = Params(l0=l0, dim=2, re_factor=2.1, rebuild=rebuild,
+                    skin=0.2 if rebuild == "auto" else 0.0, c=15.0)
+    sim = Simulation(dam_break(0.2, l0, params.re_max, dim=2, tank_length=0.4), params)
+    sim.run(0.15)
+    assert sim.rebuilds > 5
+    pt = sim.particles
+    fresh = sim.search.nearest(pt, DUMMY, WALL)
+    carried = sim._state.dummy_wall
+    assert np.array_equal(carried, fresh)
+    dummies = pt.kind == DUMMY
+    wall = carried[dummies]
+    assert np.mean(wall >= 0) > 0.9  # (outer corner dummies have none within the radius)
+    assert np.all(pt.kind[wall[wall >= 0]] == WALL)
+    assert np.all(carried[~dummies] == -1)
