@@ -124,6 +124,18 @@ def dist2(x, i, j, d):
     return s
 
 
+@njit(**FAST_INLINE)
+def dist2_from(x, j, c0, c1, c2, d):
+    """|x_j - c|² for a point c = (c0, c1, c2) held in registers (c2 unused in 2D): the
+    same sum as :func:`dist2` with x_i = c. A scan that stores inside its pair loop
+    uses it, since numba cannot tell the compiler that the stores miss x, and x_i would
+    be loaded again after every store (2.4x slower fill, measured)."""
+    s = (x[j, 0] - c0) * (x[j, 0] - c0) + (x[j, 1] - c1) * (x[j, 1] - c1)
+    if d == 3:
+        s += (x[j, 2] - c2) * (x[j, 2] - c2)
+    return s
+
+
 _BLOCK = 64  #: particles per scratch buffer of the fill pass
 _SCRATCH = 1024  #: initial scratch size (candidates of one particle; grows if needed)
 
@@ -169,14 +181,25 @@ def slab_counter(bucket: np.ndarray, keys: np.ndarray, grid: BucketGrid) -> np.n
     slab q of bucket b in the :func:`bucket_order` order (``nbuckets SLABS + 1`` entries).
     Along a (y, z) row of buckets the slabs are numbered consecutively, slab id = row
     SLABS + :func:`x_key`, so any x range of a row is one contiguous run of particles."""
-    out = np.zeros(grid.count * SLABS + 1, dtype=np.int64)
+    # int32 rows, as the list's (half the memory of the grid-sized array)
+    out = np.zeros(grid.count * SLABS + 1, dtype=np.int32)
     _slab_counts(bucket, keys, int(grid.shape[0]), out)
     np.cumsum(out, out=out)
     return out
 
 
-#: runs shorter than this are scanned whole (see build_direct)
-TRIM_MIN_RUN = 96
+#: the runs are trimmed when 3 x the mean occupancy of the non-empty buckets (a run's
+#: mean length) reaches this (see build_direct)
+TRIM_MIN_RUN = 30
+
+
+@njit(**SERIAL)
+def mean_occupancy(counter) -> float:
+    """Particles per non-empty bucket of a counting sort's ``counter``."""
+    filled = 0
+    for b in range(counter.size - 1):
+        filled += counter[b + 1] > counter[b]
+    return (counter[counter.size - 1] - counter[0]) / max(filled, 1)
 
 
 @njit(inline="always", **SERIAL)
@@ -208,18 +231,21 @@ def _scan_row(x, i, bucket, counter, shape, lo, side, radius2, trim, slabs, fill
     lo_x = max(bx - 1, 0)
     hi_x = min(bx + 1, shape[0] - 1)
     m = 0
+    c0 = x[i, 0]
+    c1 = x[i, 1]
+    c2 = x[i, 2] if d == 3 else 0.0
     for cz in range(max(bz - rz, 0), min(bz + rz, shape[2] - 1) + 1):
-        gz = _slab_gap(x[i, 2], lo[2], side, cz) if d == 3 else 0.0
+        gz = _slab_gap(c2, lo[2], side, cz) if d == 3 else 0.0
         for cy in range(max(by - 1, 0), min(by + 1, shape[1] - 1) + 1):
             row = shape[0] * (cy + shape[1] * cz)
             if trim:
-                gy = _slab_gap(x[i, 1], lo[1], side, cy)
+                gy = _slab_gap(c1, lo[1], side, cy)
                 h2 = radius2 - gy * gy - gz * gz
                 if h2 <= 0.0:
                     continue
                 h = math.sqrt(h2)
-                k0 = x_key(x[i, 0] - h, lo[0], per_slab, nkeys)
-                k1 = x_key(x[i, 0] + h, lo[0], per_slab, nkeys)
+                k0 = x_key(c0 - h, lo[0], per_slab, nkeys)
+                k1 = x_key(c0 + h, lo[0], per_slab, nkeys)
                 a = slabs[row * SLABS + k0]
                 e = slabs[row * SLABS + k1 + 1]
             else:
@@ -232,11 +258,11 @@ def _scan_row(x, i, bucket, counter, shape, lo, side, radius2, trim, slabs, fill
                     scratch = grown
                 for j in range(a, e):
                     scratch[m] = j
-                    m += (dist2(x, i, j, d) < radius2) & (j != i)
+                    m += (dist2_from(x, j, c0, c1, c2, d) < radius2) & (j != i)
             else:
                 hits = 0
                 for j in range(a, e):
-                    hits += (dist2(x, i, j, d) < radius2) & (j != i)
+                    hits += (dist2_from(x, j, c0, c1, c2, d) < radius2) & (j != i)
                 m += hits
     return m, scratch
 
@@ -457,13 +483,16 @@ def _scan_indirect(x, bucket, first, nxt, shape, radius2, rows, start, index, fi
             continue  # start[i + 1] stays 0
         bx, by, bz = _decompose(bucket[i], shape)
         m = start[i] if fill else 0
+        c0 = x[i, 0]
+        c1 = x[i, 1]
+        c2 = x[i, 2] if d == 3 else 0.0
         for k in range(9 * (2 * rz + 1)):
             c = _stencil_bucket(bx, by, bz, k, shape, rz)
             if c < 0:
                 continue
             j = first[c]
             while j >= 0:
-                if j != i and dist2(x, i, j, d) < radius2:
+                if j != i and dist2_from(x, j, c0, c1, c2, d) < radius2:
                     if fill:
                         index[m] = j
                     m += 1
@@ -531,11 +560,13 @@ def build_direct(x: np.ndarray, grid: BucketGrid, radius: float,
     d = (0,) * x.shape[1]
     lo = np.zeros(3)
     lo[: x.shape[1]] = grid.lo
-    # trimmed only where some run is long enough to pay for the chord and the slab counter
-    # (3 buckets of the fullest): at re = 2.1 l0 (runs of ~36) the untrimmed scan is as
-    # fast and 30 B per particle lighter; at re = 4.1 l0 the trim is 1.5x faster
-    trim = bool(trim) and n > 0 and 3 * int(np.diff(counter).max()) >= TRIM_MIN_RUN
-    slabs = np.zeros(0, dtype=np.int64)
+    # trimmed only where the runs are long enough to pay for the chord and the slab
+    # counter: buckets of side 2.1 l0 (8.4 particles per filled bucket, a list without a
+    # skin) are scanned whole, 40 ns per particle slower and 40 B per particle lighter;
+    # with a skin of 0.1 re (11.6) the trim is 1.2x faster (dam break, 593 k particles);
+    # at re = 4.1 l0, 1.5x
+    trim = bool(trim) and n > 0 and 3 * mean_occupancy(counter) >= TRIM_MIN_RUN
+    slabs = np.zeros(0, dtype=np.int32)
     if trim:  # the slab of every particle, once, and the first row of every slab
         keys = np.empty(n, dtype=np.int64)
         grid_keys(x, grid, keys)

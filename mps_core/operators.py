@@ -150,10 +150,13 @@ def _pressure_gradient(x, p, start, index, re, n0, active, p_min, use_min, out, 
                     d2 = x[j, 2] - x[i, 2]
                     r2 += d2 * d2
                 rs = clamped_r2(r2, re2)
-                w = re / math.sqrt(rs) - 1.0
+                # one division: w = (re - r)/r and w/r² = w (1/r)²; exactly 0 from re on
+                r = math.sqrt(rs)
+                inv = 1.0 / r
+                w = (re - r) * inv
                 if masked:
                     w = w if include[j] else 0.0
-                f = (p[j] - shift) * w / rs
+                f = (p[j] - shift) * w * (inv * inv)
                 a0 += f * d0
                 a1 += f * d1
                 if d == 3:
