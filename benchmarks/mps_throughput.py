@@ -6,13 +6,17 @@ Cases
   2a x a tank, a = 1 m, l0 = a / ``--resolution``; 80 gives 1.02 M fluid and 1.16 M
   particles in all), collision model on, as a production run steps it. Two set-ups of
   the neighbour list: ``fast`` (rebuilt when a particle has moved half the skin, skin =
-  0.2 re) and ``lean`` (rebuilt every step at the exact radius, no skin: least memory).
-  Reported: particle-steps per second per core (all particles, walls and dummies
+  ``FAST_SKIN`` re) and ``lean`` (rebuilt every step at the exact radius, no skin: least
+  memory). Reported: particle-steps per second per core (all particles, walls and dummies
   included, as the seed counts them), pair interactions per second per core (pairs
   within the pass radius, summed over the number-density, pressure-gradient and
   viscosity passes of a step), the phase split, the rebuild interval, and the peak
   memory per particle (peak RSS of the worker process minus its RSS after compiling the
-  kernels on a small case, over the particle count).
+  kernels on a small case, over the particle count). The timed steps are the first of
+  the collapse, where nothing has moved half the skin yet, so the fast set-up does not
+  rebuild in them; its ``developed_*`` figures add the cost of a rebuild (timed at the
+  end) once per ``rebuild_interval`` steps, the interval of the developed flow measured
+  on a coarse run of the same case (``rebuild_interval`` in the JSON).
 * ``seed_table``: the seed's CPU comparison: 51^3 = 132,651 particles on the lattice of
   the unit cube, re = 4.1 l0, particle order shuffled at random, 100 E-MPS steps, the
   list rebuilt every step; "standard MPS" (original MPS operators) and "high-order MPS"
@@ -53,6 +57,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+#: list skin of the fast set-up (x re; the Params default): the cheapest per step of a
+#: developed flow, where the list is rebuilt every 0.5 skin re / (0.03 l0) steps (skin
+#: 0.2: 587 + 817/7 ns per particle-step, 0.1: 392 + 705/3.5; 593 k particles, 1 thread)
+FAST_SKIN = 0.1
 
 #: reference codes measured on this kind of machine (issue text), per core
 REFERENCE = {
@@ -106,8 +114,8 @@ def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
 
     def make(res):
         l0 = a / res
-        kw = dict(rebuild="auto", skin=0.2) if setup == "fast" else dict(rebuild="step",
-                                                                         skin=0.0)
+        kw = dict(rebuild="auto", skin=FAST_SKIN) if setup == "fast" else dict(
+            rebuild="step", skin=0.0)
         params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2 * a), re_factor=2.1, **kw)
         parts = dam_break(a, l0, params.re_max, dim=3, tank_length=2 * a, breadth=a)
         return Simulation(parts, params), params
@@ -137,7 +145,13 @@ def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
              + _pairs_within(pt.x, st.start, st.index, params.re, moving)
              + _pairs_within(pt.x, st.start, st.index, params.re_lap, moving,
                              include=pt.kind != DUMMY))
+    rebuild_s = []
+    for _ in range(2):  # a forced rebuild at the timed state (the first allocates nothing)
+        t1 = time.perf_counter()
+        sim._rebuild()
+        rebuild_s.append(time.perf_counter() - t1)
     return dict(particles=n, fluid=int(moving.sum()), l0=params.l0, steps=steps,
+                skin=params.skin, rebuild_s=min(rebuild_s),
                 warmup_steps=warmup, wall_s=wall, s_per_step=wall / steps,
                 timers_s_per_step={k: v / steps for k, v in sim.timers.items()},
                 rebuilds=sim.rebuilds - rebuilds0, sim_time=sim.time,
@@ -147,6 +161,31 @@ def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
                 bytes_per_particle=(peak - rss0) / n,
                 particle_array_bytes_per_particle=pt.nbytes() / n,
                 max_speed=sim.max_speed())
+
+
+def _rebuild_interval(resolution: int, skin: float, t0: float, t1: float) -> dict:
+    """Steps per list rebuild of the fast set-up in the developed flow: the 3D dam break
+    of :func:`_dambreak` at a coarse resolution from t0 to t1 (s). The interval does not
+    depend on the resolution: the rebuild distance skin re / 2 and the step's
+    displacement (dt = C l0 / c, the sound-speed limit) both scale with l0."""
+    from mps_core.geometry import dam_break
+    from mps_core.params import Params, sound_speed_for_depth
+    from mps_core.simulation import Simulation
+
+    l0 = 1.0 / resolution
+    params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2.0), re_factor=2.1,
+                    rebuild="auto", skin=skin)
+    sim = Simulation(dam_break(1.0, l0, params.re_max, dim=3, tank_length=2.0, breadth=1.0),
+                     params)
+    while sim.time < t0:
+        sim.step()
+    steps0, rebuilds0 = sim.step_count, sim.rebuilds
+    while sim.time < t1:
+        sim.step()
+    steps, rebuilds = sim.step_count - steps0, sim.rebuilds - rebuilds0
+    return dict(resolution=resolution, skin=skin, window_s=[t0, t1], steps=steps,
+                rebuilds=rebuilds, steps_per_rebuild=steps / max(rebuilds, 1),
+                max_speed_end=sim.max_speed())
 
 
 def _seed_table(operators: str, mode: str, steps: int, warmup: int, side: int = 51):
@@ -192,13 +231,25 @@ def _worker(spec: dict) -> dict:
     else:
         spec["mallopt"] = return_large_frees_to_os() if spec.get("mallopt", True) else False
     numba.set_num_threads(spec["threads"])
-    if spec["case"] == "dambreak":
+    if spec["case"] == "rebuild_interval":
+        out = _rebuild_interval(spec["resolution"], spec["skin"], *spec["window_s"])
+    elif spec["case"] == "dambreak":
         out = _dambreak(spec["resolution"], spec["setup"], spec["steps"], spec["warmup"])
         cores = spec["threads"]
         out["particle_steps_per_s_per_core"] = out["particles"] * out["steps"] / out[
             "wall_s"] / cores
         out["pairs_per_s_per_core"] = out["pairs_per_step"] * out["steps"] / out[
             "wall_s"] / cores
+        interval = spec.get("steps_per_rebuild")
+        if interval:  # the timed steps plus the rebuilds a developed flow needs
+            # the timed steps without the rebuilds they had (the early ones of a coarse run)
+            base = max(out["s_per_step"] - out["rebuilds"] * out["rebuild_s"] / out["steps"],
+                       0.5 * out["s_per_step"])
+            s_step = base + out["rebuild_s"] / interval
+            out["developed_steps_per_rebuild"] = interval
+            out["developed_s_per_step"] = s_step
+            out["developed_particle_steps_per_s_per_core"] = out["particles"] / s_step / cores
+            out["developed_pairs_per_s_per_core"] = out["pairs_per_step"] / s_step / cores
     else:
         out = _seed_table(spec["operators"], spec["mode"], spec["steps"], spec["warmup"],
                           spec.get("side", 51))
@@ -275,12 +326,21 @@ def main(argv: list[str] | None = None) -> int:
     cases = args.cases.split(",")
     res = 24 if args.quick else args.resolution
     steps = 5 if args.quick else args.steps
-    results = dict(machine=_machine(), reference=REFERENCE, dambreak=[], seed_table=[])
+    results = dict(machine=_machine(), reference=REFERENCE, dambreak=[], seed_table=[],
+                   rebuild_interval=None)
     if "dambreak" in cases:
+        interval = None
+        if "fast" in args.setups.split(","):
+            results["rebuild_interval"] = _run_worker(dict(
+                case="rebuild_interval", resolution=12, skin=FAST_SKIN,
+                window_s=[0.2, 0.3] if args.quick else [0.2, 0.6],
+                threads=max(threads)))
+            interval = results["rebuild_interval"]["steps_per_rebuild"]
         for setup in args.setups.split(","):
             for t in threads:
                 spec = dict(case="dambreak", setup=setup, resolution=res, steps=steps,
-                            warmup=5, threads=t, mallopt=not args.no_mallopt)
+                            warmup=5, threads=t, mallopt=not args.no_mallopt,
+                            steps_per_rebuild=interval if setup == "fast" else None)
                 results["dambreak"].append(_run_worker(spec))
                 if args.ab is not None:
                     results["dambreak"].append(_run_worker(spec, args.ab.resolve()))
