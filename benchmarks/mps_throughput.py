@@ -145,6 +145,7 @@ def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
              + _pairs_within(pt.x, st.start, st.index, params.re, moving)
              + _pairs_within(pt.x, st.start, st.index, params.re_lap, moving,
                              include=pt.kind != DUMMY))
+    rebuilds = sim.rebuilds - rebuilds0  # in the timed steps
     rebuild_s = []
     for _ in range(2):  # a forced rebuild at the timed state (the first allocates nothing)
         t1 = time.perf_counter()
@@ -154,7 +155,7 @@ def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
                 skin=params.skin, rebuild_s=min(rebuild_s),
                 warmup_steps=warmup, wall_s=wall, s_per_step=wall / steps,
                 timers_s_per_step={k: v / steps for k, v in sim.timers.items()},
-                rebuilds=sim.rebuilds - rebuilds0, sim_time=sim.time,
+                rebuilds=rebuilds, sim_time=sim.time,
                 list_entries_per_particle=float(st.start[-1]) / n,
                 pairs_per_step=pairs, pairs_per_particle_step=pairs / n,
                 peak_rss_bytes=peak, rss_after_compile_bytes=rss0,
