@@ -97,14 +97,11 @@ def share_of(particles: Particles, rank: int, size: int) -> Particles:
 #: passes (the collision model itself runs on a few candidate rows), a wall row by the
 #: number density, a dummy row by the search for its wall particle at each build
 ENTRY_PASSES = np.array([14, 4, 2, 4, 4], dtype=np.int64)
-#: cost of one list entry in a build (count and fill scans of ~6.5 candidates per entry
-#: each, untrimmed), ns
-ENTRY_BUILD = 22
+#: cost of one list entry in a build (one scan of about 3 trimmed candidates per entry:
+#: 589 ns per particle for 46.9 entries, 1.3 M dam break), ns
+ENTRY_BUILD = 13
 #: steps after a repartition in which the partition is kept whatever the imbalance
 REPARTITION_COOLDOWN = 20
-#: the scan for a dummy's wall particle when the list has no row for it ('direct'), ns per
-#: build (the candidates of one count pass)
-DUMMY_SCAN = 300
 #: per-particle work outside the pair loops (sorts, permutations, O(n) updates, checks), ns
 ROW_BASE = 40
 #: row length assumed before any list exists (the first partition): 3D, re = 2.1 l0
@@ -148,10 +145,7 @@ class PairLoad:
         kinds = kind[owned].astype(np.int64)
         per_entry = ENTRY_PASSES[kinds] + \
             int(round(min(max(build_share, 0.0), 1.0) * ENTRY_BUILD))
-        self.load = rows * per_entry + ROW_BASE
-        # a dummy without a row (the 'direct' list) still scans for its wall at a build
-        self.load[(kinds == DUMMY) & (rows == 0)] += int(round(
-            min(max(build_share, 0.0), 1.0) * DUMMY_SCAN))
+        self.load = rows * per_entry + ROW_BASE  # a dummy's wall is carried, not scanned
 
     def calibrate(self, busy_s: float) -> None:
         """Collective: the seconds this rank spent in the kernels since the last
@@ -428,19 +422,15 @@ class ParallelSimulation(StepLoop):
         self.timers["decomposition"] += t1 - t0
         p = self.params
         owned = self.dec.owned
-        walls = None
         if p.neighbour_mode == "direct":
             # rows of the owned particles but the dummies (as Simulation: their walls by a
             # scan); ghost rows stay empty; the same in the 'indirect' branch
             nl = build_direct(pt.x, self.grid, p.list_radius, self.dec.bucket, self.dec.counter,
                               rows=owned & (pt.kind != DUMMY), reuse=spare)
-            walls = nearest_of_kind_direct(pt.x, pt.kind, self.grid, self.dec.bucket,
-                                           self.dec.counter, p.list_radius, DUMMY, WALL)
         else:
             nl = build_indirect(pt.x, self.grid, p.list_radius, self.dec.bucket,
                                 rows=owned & (pt.kind != DUMMY))
-            walls = nearest_of_kind_indirect(pt.x, pt.kind, self.grid, self.dec.bucket,
-                                             p.list_radius, DUMMY, WALL)
+        walls = self._dummy_walls(pt)
         start, index = nl.start, nl.index
         del nl, spare
         if isinstance(self.cost, PairLoad):
@@ -459,6 +449,48 @@ class ParallelSimulation(StepLoop):
         self._state = st
         if not at_build:
             self.rebuilds += 1
+
+    def _wall_scan(self, pt: Particles) -> np.ndarray:
+        """The nearest wall row of every local dummy, by a bucket scan (-1: none)."""
+        p = self.params
+        if p.neighbour_mode == "direct":
+            return nearest_of_kind_direct(pt.x, pt.kind, self.grid, self.dec.bucket,
+                                          self.dec.counter, p.list_radius, DUMMY, WALL)
+        return nearest_of_kind_indirect(pt.x, pt.kind, self.grid, self.dec.bucket,
+                                        p.list_radius, DUMMY, WALL)
+
+    def _dummy_walls(self, pt: Particles) -> np.ndarray:
+        """The wall row of every owned dummy (-1 elsewhere), the rows the gradient phase
+        copies P from. Walls and dummies never move, so a dummy keeps the wall that the
+        first scan chose: its gid travels with the dummy as ``extra["wall_gid"]``
+        (migrations, checkpoints) and is looked up among the local walls, owned or ghost
+        (the wall lies within the list radius, so in the halo); a scan runs only when a
+        dummy has no wall gid yet (the first build, a checkpoint without it) or its wall
+        is not found. The scan costs 230 ns per particle at every rebuild otherwise."""
+        dummy = self.dec.owned & (pt.kind == DUMMY)
+        rows = np.flatnonzero(dummy)
+        wall_gid = pt.extra.get("wall_gid")
+        out = np.full(pt.size, -1, dtype=np.int32)
+        if wall_gid is None or wall_gid.shape != (pt.size,):
+            wall_gid = np.full(pt.size, -2, dtype=np.int64)  # -2: not chosen yet
+            pt.extra["wall_gid"] = wall_gid
+        wanted = wall_gid[rows]
+        wall_rows = np.flatnonzero(pt.kind == WALL)
+        by_gid = np.argsort(pt.gid[wall_rows], kind="stable")
+        wall_rows = wall_rows[by_gid]
+        sorted_gid = pt.gid[wall_rows]
+        found = np.zeros(rows.size, dtype=bool)
+        if sorted_gid.size:
+            loc = np.minimum(np.searchsorted(sorted_gid, wanted), sorted_gid.size - 1)
+            found = (wanted >= 0) & (sorted_gid[loc] == wanted)
+            out[rows[found]] = wall_rows[loc[found]]
+        found |= wanted == -1  # no wall within the radius: none now either
+        if not found.all():
+            scanned = self._wall_scan(pt)
+            new = rows[~found]
+            out[new] = scanned[new]
+            wall_gid[new] = np.where(scanned[new] >= 0, pt.gid[scanned[new]], -1)
+        return out
 
     def _need_rebuild(self) -> bool:
         """Any rank's largest displacement since the build over skin re / 2 (collective)."""
