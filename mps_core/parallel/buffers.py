@@ -9,6 +9,7 @@ and counts are in rows (one MPI contiguous type per row). Ranks agree on the lay
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +30,7 @@ class Column:
 
     @property
     def nbytes(self) -> int:
-        return int(np.dtype(self.dtype).itemsize * int(np.prod(self.trail, dtype=np.int64)))
+        return np.dtype(self.dtype).itemsize * math.prod(self.trail)  # (np.prod: 7 us)
 
 
 Layout = tuple[Column, ...]
