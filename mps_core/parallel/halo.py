@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mps_core.neighbours import counting_sort
 from mps_core.parallel.buffers import (
     Layout,
     agree_layout,
@@ -362,11 +363,12 @@ class HaloExchanger:
         """Sort the local rows by bucket, ghosts among owned (stable: inside a bucket the
         owner's (bucket, gid) order stays); returns the seed's ``counter[nbuckets + 1]``
         for the bucket-sorted neighbour search."""
-        order = np.argsort(self._bucket, kind="stable")
+        # a stable counting sort: the order of a stable argsort, in O(n + nbuckets)
+        # (argsort: 2 ms per step for 35 k rows)
+        order, counter = counting_sort(np.asarray(self._bucket, dtype=np.int64),
+                                       int(self.nbuckets))
         if not np.array_equal(order, np.arange(order.size)):
             self.permute(particles, order)
-        counter = np.zeros(self.nbuckets + 1, dtype=np.int64)
-        np.cumsum(np.bincount(self._bucket, minlength=self.nbuckets), out=counter[1:])
         return counter
 
     def drop_ghosts(self, particles: Particles) -> Particles:

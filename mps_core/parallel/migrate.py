@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mps_core.neighbours import BucketGrid, bucket_of
+from mps_core.neighbours import BucketGrid, bucket_of, counting_sort, sort_within_buckets
 from mps_core.parallel.buffers import (
     agree_layout,
     all_names,
@@ -48,17 +48,15 @@ def buckets_of(x: np.ndarray, grid: BucketGrid) -> np.ndarray:
 
 
 def bucket_gid_order(bucket: np.ndarray, gid: np.ndarray) -> np.ndarray:
-    """Order that sorts by (bucket, gid). One int64 key and an adaptive stable sort when
-    the key fits (fast on the nearly sorted arrays of a rebuild), else a lexsort."""
+    """Order that sorts by (bucket, gid): a stable counting sort by bucket, then an
+    insertion sort by gid inside each bucket (rows arrive nearly sorted from the last
+    rebuild); the order of a stable sort on (bucket, gid) in O(n + buckets)."""
     if bucket.size == 0:
         return np.zeros(0, dtype=np.int64)
-    span = int(gid.max()) + 1
-    if int(gid.min()) >= 0 and (int(bucket.max()) + 1) * span < 2**62:
-        key = bucket * span + gid
-        if np.all(key[1:] >= key[:-1]):
-            return np.arange(bucket.size, dtype=np.int64)
-        return np.argsort(key, kind="stable")
-    return np.lexsort((gid, bucket))
+    bucket = np.asarray(bucket, dtype=np.int64)
+    order, counter = counting_sort(bucket, int(bucket.max()) + 1)
+    sort_within_buckets(np.asarray(gid, dtype=np.int64), order, counter)
+    return order
 
 
 def sort_by_bucket(particles: Particles, bucket: np.ndarray) -> np.ndarray:

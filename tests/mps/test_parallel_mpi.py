@@ -247,7 +247,7 @@ def test_halo_plan_refuses_unsorted_or_foreign_particles():
         ex.update(np.ones(grid.count, dtype=np.int32), np.sort(bucket))
 
 
-def test_bucket_gid_order_is_the_lexsort_with_and_without_the_packed_key():
+def test_bucket_gid_order_is_the_lexsort_for_any_gids():
     from mps_core.parallel.migrate import bucket_gid_order
 
     rng = np.random.default_rng(5)
@@ -255,7 +255,7 @@ def test_bucket_gid_order_is_the_lexsort_with_and_without_the_packed_key():
     gid = rng.permutation(2000).astype(np.int64)
     expected = np.lexsort((gid, bucket))
     assert np.array_equal(bucket_gid_order(bucket, gid), expected)
-    huge = gid + 2**61  # key would overflow: falls back to the lexsort
+    huge = gid + 2**61  # a packed (bucket, gid) key would overflow
     assert np.array_equal(bucket_gid_order(bucket, huge), expected)
     done = expected
     assert np.array_equal(bucket_gid_order(bucket[done], gid[done]), np.arange(2000))
