@@ -60,7 +60,7 @@ def _case(resolution: int, breadth_cells: int, threads: int, scheme: str = "emps
 
     a = 0.1
     l0 = a / resolution
-    skin = dict(step=0.1, auto=0.2)[rebuild]  # 'step': Params' default skin
+    skin = 0.1  # Params' default skin (in 'step' mode it only widens the list)
     params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2 * a), threads=threads,
                     scheme=scheme, rebuild=rebuild, skin=skin)
     parts = dam_break(a, l0, params.re_max, dim=3, tank_length=4.5 * a,
@@ -258,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scheme", default="emps", help=argparse.SUPPRESS)
     p.add_argument("--rebuild", default="step", choices=["step", "auto"],
                    help="list (and decomposition) every step, as the seed, or 'auto' with a "
-                        "skin of 0.2 re (rebuilt when a particle moved 0.1 re)")
+                        "skin of 0.1 re (rebuilt when a particle moved 0.05 re)")
     p.add_argument("--max-load", type=float, default=0.5,
                    help="refuse to start above this 1-minute load average")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)

@@ -28,7 +28,7 @@ one-integer reduction otherwise).
 from __future__ import annotations
 
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -68,6 +68,19 @@ def _ranges(start: np.ndarray, length: np.ndarray) -> np.ndarray:
         return np.zeros(0, dtype=np.int64)
     first = np.repeat(start - np.concatenate(([0], np.cumsum(length)[:-1])), length)
     return first + np.arange(total, dtype=np.int64)
+
+
+def _send_rows(counts: np.ndarray, send_buckets: np.ndarray,
+               send_bucket_counts: np.ndarray, nranks: int) -> tuple[np.ndarray, np.ndarray]:
+    """The owned rows to send (grouped by destination) and their number per rank, for
+    owned rows sorted by bucket with ``counts`` particles per bucket."""
+    first = np.zeros(counts.size, dtype=np.int64)  # row of the first particle of each bucket
+    np.cumsum(counts[:-1], out=first[1:])
+    send_index = _ranges(first[send_buckets], counts[send_buckets])
+    dest = np.repeat(np.arange(nranks), send_bucket_counts)
+    send_counts = np.bincount(dest, weights=counts[send_buckets],
+                              minlength=nranks).astype(np.int64)
+    return send_index, send_counts
 
 
 @dataclass
@@ -122,17 +135,24 @@ class HaloPlan:
                                                   nranks)
         ghost_buckets, ghost_bucket_counts = _group(np.concatenate(recv_keys + empty), nb,
                                                     nranks)
-        first = np.zeros(nb, dtype=np.int64)  # row of the first particle of each bucket
-        np.cumsum(counts[:-1], out=first[1:])
-        send_index = _ranges(first[send_buckets], counts[send_buckets])
-        dest = np.repeat(np.arange(nranks), send_bucket_counts)
-        send_counts = np.bincount(dest, weights=counts[send_buckets],
-                                  minlength=nranks).astype(np.int64)
+        send_index, send_counts = _send_rows(counts, send_buckets, send_bucket_counts,
+                                             nranks)
         return cls(shape=shape, owner=owner, rank=int(rank), nranks=int(nranks),
                    counts=counts, send_buckets=send_buckets,
                    send_bucket_counts=send_bucket_counts, ghost_buckets=ghost_buckets,
                    ghost_bucket_counts=ghost_bucket_counts, send_index=send_index,
                    send_counts=send_counts)
+
+    def with_counts(self, counts: np.ndarray) -> HaloPlan:
+        """The plan for a new occupancy under the same owner array: the bucket tables
+        depend on the owner array alone, only the rows to send on the counts (a full
+        :meth:`build` loops over the 26 neighbours of every owned bucket: 20 ms per
+        rebuild for 65 k particles on one rank)."""
+        counts = np.where(self.owner == self.rank, np.asarray(counts, dtype=np.int64)
+                          .reshape(-1), 0)
+        send_index, send_counts = _send_rows(counts, self.send_buckets,
+                                             self.send_bucket_counts, self.nranks)
+        return replace(self, counts=counts, send_index=send_index, send_counts=send_counts)
 
     @property
     def n_owned(self) -> int:
@@ -233,11 +253,14 @@ class HaloExchanger:
         return rebuilt
 
     def _rebuild(self, owner: np.ndarray, counts: np.ndarray) -> None:
-        sums = self.comm.allgather(owner_checksum(owner))
-        if len(set(sums)) != 1:
-            raise ValueError("ranks hold different owner arrays (partition must be computed "
-                             "from the same weights on every rank)")
-        plan = HaloPlan.build(self.shape, owner, self.rank, self.size, counts)
+        if self.plan is not None and np.array_equal(owner, self.plan.owner):
+            plan = self.plan.with_counts(counts)  # (every rank decides alike: any_rank)
+        else:
+            sums = self.comm.allgather(owner_checksum(owner))
+            if len(set(sums)) != 1:
+                raise ValueError("ranks hold different owner arrays (partition must be "
+                                 "computed from the same weights on every rank)")
+            plan = HaloPlan.build(self.shape, owner, self.rank, self.size, counts)
         # particle count of every ghost bucket, from its owner (same bucket order both sides)
         sizes = np.ascontiguousarray(plan.counts[plan.send_buckets], dtype=np.int64)
         self.ghost_bucket_sizes = alltoallv_rows(

@@ -236,3 +236,21 @@ def test_secondary_weight_of_zero_keeps_the_plain_rcb_cut():
     w = skewed(shape)
     assert np.array_equal(partition(w, shape, 3, "rcb"),
                           partition(w, shape, 3, "rcb", secondary=np.zeros_like(w)))
+
+
+def test_halo_plan_for_a_new_occupancy_is_the_plan_built_afresh():
+    """HaloPlan.with_counts (same owner array, new bucket counts) keeps the bucket tables
+    and recomputes the rows to send: every table equals a fresh build's."""
+    shape = (9, 7, 5)
+    w = skewed(shape)
+    owner = partition(w, shape, 3, "rcb")
+    rng = np.random.default_rng(3)
+    for rank in range(3):
+        plan = HaloPlan.build(shape, owner, rank, 3, w)
+        counts = rng.integers(0, 9, w.size)
+        fresh = HaloPlan.build(shape, owner, rank, 3, counts)
+        moved = plan.with_counts(counts)
+        for name in ("counts", "send_buckets", "send_bucket_counts", "ghost_buckets",
+                     "ghost_bucket_counts", "send_index", "send_counts", "owner"):
+            assert np.array_equal(getattr(moved, name), getattr(fresh, name)), name
+        assert moved.matches(owner, counts) and not plan.matches(owner, counts)
