@@ -95,7 +95,7 @@ def share_of(particles: Particles, rank: int, size: int) -> Particles:
 #: particles, benchmarks/mps_scaling.py's case): a fluid row is read by the viscosity
 #: (4.5), number density with the collision candidates (4.5) and pressure gradient (5)
 #: passes (the collision model itself runs on a few candidate rows), a wall row by the
-#: number density (a dummy has no row in the 'direct' list; an 'indirect' one is unread)
+#: number density (a dummy has no row: no kernel reads it)
 ENTRY_PASSES = np.array([14, 4, 2, 4, 4], dtype=np.int64)
 #: cost of one list entry in a build (one scan of about 3 trimmed candidates per entry:
 #: 589 ns per particle for 46.9 entries, 1.3 M dam break), ns
