@@ -261,7 +261,9 @@ class Simulation(StepLoop):
         self._start_clock(PHASES)
         self.counts = self._kind_counts()
         self._state: StepState | None = None
-        self._walls: np.ndarray | None = None  # each dummy's wall row, carried by rebuilds
+        # each dummy's wall row, carried through the rebuilds' reordering; whatever adds,
+        # removes or replaces particles (inflow, outflow) must set it to None (a scan)
+        self._walls: np.ndarray | None = None
         self._check(phase="initial state")
 
     # setup ------------------------------------------------------------------------------
