@@ -57,9 +57,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-#: list skin of the fast set-up (x re; the Params default): the cheapest per step of a
-#: developed flow, where the list is rebuilt every 0.5 skin re / (0.03 l0) steps (skin
-#: 0.2: 587 + 817/7 ns per particle-step, 0.1: 392 + 705/3.5; 593 k particles, 1 thread)
+#: list skin of the fast set-up (x re; the Params default), about the cheapest step of a
+#: developed flow: timed step + rebuild / steps per rebuild, ns per particle-step at 593 k
+#: particles, 1 thread: skin 0.07: 400 + 586/2.86, 0.1: 386 + 588/3.88, 0.15: 390 +
+#: 599/6.02 (its list 14 % longer off the lattice), 0.2: 514 + 667/7.67
 FAST_SKIN = 0.1
 
 #: reference codes measured on this kind of machine (issue text), per core
@@ -147,7 +148,7 @@ def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
                              include=pt.kind != DUMMY))
     rebuilds = sim.rebuilds - rebuilds0  # in the timed steps
     rebuild_s = []
-    for _ in range(2):  # a forced rebuild at the timed state (the first allocates nothing)
+    for _ in range(2):  # a forced rebuild at the timed state, the faster of two
         t1 = time.perf_counter()
         sim._rebuild()
         rebuild_s.append(time.perf_counter() - t1)
