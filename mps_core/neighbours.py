@@ -115,25 +115,21 @@ def _decompose(b, shape):
 
 
 @njit(inline="always", **SERIAL)
-def dist2(x, i, j, d):
-    """Squared distance |x_j - x_i|² (the one pair-distance helper of the kernels)."""
-    s = 0.0
-    for k in range(d):
-        dx = x[j, k] - x[i, k]
-        s += dx * dx
-    return s
-
-
-@njit(**FAST_INLINE)
 def dist2_from(x, j, c0, c1, c2, d):
-    """|x_j - c|² for a point c = (c0, c1, c2) held in registers (c2 unused in 2D): the
-    same sum as :func:`dist2` with x_i = c. A scan that stores inside its pair loop
-    uses it, since numba cannot tell the compiler that the stores miss x, and x_i would
-    be loaded again after every store (2.4x slower fill, measured)."""
+    """|x_j - c|² for a point c = (c0, c1, c2) (c2 unused in 2D; d = 2 or 3): the one
+    pair-distance formula of the kernels. A scan that stores inside its pair loop passes
+    x_i in registers, since numba cannot tell the compiler that the stores miss x, and
+    x_i would be loaded again after every store (2.4x slower fill, measured)."""
     s = (x[j, 0] - c0) * (x[j, 0] - c0) + (x[j, 1] - c1) * (x[j, 1] - c1)
     if d == 3:
         s += (x[j, 2] - c2) * (x[j, 2] - c2)
     return s
+
+
+@njit(inline="always", **SERIAL)
+def dist2(x, i, j, d):
+    """Squared distance |x_j - x_i|² (:func:`dist2_from` at x_i)."""
+    return dist2_from(x, j, x[i, 0], x[i, 1], x[i, 2] if d == 3 else 0.0, d)
 
 
 _BLOCK = 64  #: particles per scratch buffer of the fill pass
