@@ -103,3 +103,21 @@ def mark_neighbourhoods(start, index, rows, out):
         out[i] = True
         for m in range(start[i], start[i + 1]):
             out[index[m]] = True
+
+
+@njit(**PARALLEL)
+def mark_readers(start, index, moved, out):
+    """out[i] = True for every row i with a list that holds a moved particle or whose own
+    particle moved (``moved`` per local row): the rows whose number density a move can
+    change, found from the readers' side (a distributed run: a ghost that its owner moved
+    has no row here, so :func:`mark_neighbourhoods` cannot reach its readers)."""
+    for i in prange(start.size - 1):
+        if start[i + 1] == start[i]:
+            continue
+        hit = moved[i]
+        m = start[i]
+        while not hit and m < start[i + 1]:
+            hit = moved[index[m]]
+            m += 1
+        if hit:
+            out[i] = True

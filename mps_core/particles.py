@@ -9,9 +9,13 @@ bit-for-bit.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit, prange
+
+from mps_core.jit import PARALLEL
 
 FLUID = 0  #: fluid particle: moves, pressure computed
 WALL = 1  #: wall particle: fixed, pressure computed (the Dirichlet/Neumann layer)
@@ -61,9 +65,9 @@ class Particles:
     def permute(self, order: np.ndarray) -> None:
         """Reorder every array (and the extras) by ``order`` (new[i] = old[order[i]])."""
         for name in FIELDS:
-            setattr(self, name, np.ascontiguousarray(getattr(self, name)[order]))
+            setattr(self, name, take_rows(getattr(self, name), order))
         for key, arr in self.extra.items():
-            self.extra[key] = np.ascontiguousarray(arr[order])
+            self.extra[key] = take_rows(arr, order)
 
     @staticmethod
     def concatenate(parts: list[Particles]) -> Particles:
@@ -76,3 +80,33 @@ class Particles:
         """Memory held by the particle arrays (bytes)."""
         total = sum(getattr(self, f).nbytes for f in FIELDS)
         return total + sum(a.nbytes for a in self.extra.values())
+
+
+@njit(**PARALLEL)
+def _take_rows(src, order, out):
+    """out[i, :] = src[order[i], :] (2-D views)."""
+    w = src.shape[1]
+    for i in prange(order.size):
+        r = order[i]
+        for k in range(w):
+            out[i, k] = src[r, k]
+
+
+def take_rows(arr: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """``arr[order]`` as a new C-contiguous array (rows of any trailing shape), by a gather
+    kernel: numpy's fancy indexing of an (n, 3) array costs 12x more (5.2 vs 0.43 ms for
+    the 9 arrays of 36 k particles); object and other non-numeric arrays take numpy's."""
+    order = np.asarray(order)
+    if arr.dtype.kind not in "biuf" or order.dtype.kind not in "iu" or arr.ndim == 0:
+        return np.ascontiguousarray(arr[order])
+    src = np.ascontiguousarray(arr)
+    n = src.shape[0]
+    if order.size and (int(order.min()) < -n or int(order.max()) >= n):
+        raise IndexError(f"row index out of range for {n} rows")
+    if order.size and int(order.min()) < 0:
+        order = np.where(order < 0, order + n, order)
+    out = np.empty((order.size,) + src.shape[1:], dtype=src.dtype)
+    width = math.prod(src.shape[1:])
+    if out.size:
+        _take_rows(src.reshape(n, width), order, out.reshape(order.size, width))
+    return out

@@ -96,7 +96,8 @@ class StepLoop:
     def _number_density_after_collisions(self, particles: Particles, st, rows) -> None:
         """n* again where the collisions can have changed it: the rows that collided and
         their neighbours (the same kernel, so the others keep the very same n*). A
-        distributed driver recomputes every row (a moved ghost is in no row of its own)."""
+        distributed driver refreshes the ghosts first and also takes the rows that read a
+        ghost its owner's collisions moved."""
         mask = self._contact_mask(particles.size)
         mask[:] = False
         mark_neighbourhoods(st.start, st.index, rows, mask)
@@ -194,7 +195,6 @@ class StepLoop:
         timers["neighbour"] += t6 - t5 - (self._nested_s() - nested)
         if moved > 0.0 and not rebuild:
             nested = self._nested_s()
-            self._refresh(pt, ("x", "v"))  # the collisions moved owned rows
             self._number_density_after_collisions(pt, st, rows)
             t7 = clock()
             timers["collision"] += t7 - t6 - (self._nested_s() - nested)

@@ -123,9 +123,15 @@ class Decomposition:
             self.timers[name] += dt
         return particles
 
-    def exchange_fields(self, particles: Particles, names) -> None:
-        """Refresh the ghost rows of the named arrays (collective)."""
-        self.halo.exchange_fields(particles, names)
+    def select_rows(self, mask: np.ndarray) -> None:
+        """The local rows that refreshes with ``subset=True`` send and receive (collective:
+        :meth:`HaloExchanger.select_rows`), until the next rebuild."""
+        self.halo.select_rows(mask)
+
+    def exchange_fields(self, particles: Particles, names, subset: bool = False) -> None:
+        """Refresh the ghost rows of the named arrays (collective); ``subset``: only the
+        rows of :meth:`select_rows`."""
+        self.halo.exchange_fields(particles, names, subset)
 
     def drop_ghosts(self, particles: Particles) -> Particles:
         """Keep only the owned rows (in place), e.g. before writing a snapshot or before

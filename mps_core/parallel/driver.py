@@ -49,6 +49,7 @@ from collections.abc import Callable
 import numpy as np
 
 from mps_core import jit
+from mps_core.collision import mark_readers
 from mps_core.neighbours import (
     BucketGrid,
     NeighbourList,
@@ -73,6 +74,11 @@ PARALLEL_PHASES = (*PHASES, "halo", "decomposition")
 #: the phases that are kernel work on this rank's particles (waits are in halo, other and
 #: decomposition): what PairLoad.calibrate measures
 KERNEL_PHASES = ("viscosity", "collision", "pressure", "pressure_gradient", "neighbour")
+#: the arrays that only moving particles change between rebuilds (walls and dummies never
+#: move): their refreshes send the ghosts that move, not the walls and dummies of the halo
+#: (72 % of the ghosts of the 65 k dam break)
+COLLIDED = "collided"  # transient extra: the rows the collision model ran on (1.0)
+MOVING_FIELDS = frozenset({"x", "v", COLLIDED})
 
 
 def rows_of(particles: Particles, rows: np.ndarray | slice) -> Particles:
@@ -360,7 +366,8 @@ class ParallelSimulation(StepLoop):
     def _refresh(self, particles: Particles, names) -> None:
         """Halo refresh of the named arrays (the scheme's hook and the step's)."""
         t0 = _time.perf_counter()
-        self.dec.exchange_fields(particles, tuple(names))
+        names = tuple(names)
+        self.dec.exchange_fields(particles, names, subset=MOVING_FIELDS.issuperset(names))
         self.timers["halo"] += _time.perf_counter() - t0
 
     def _global_max(self, value: float) -> float:
@@ -373,11 +380,21 @@ class ParallelSimulation(StepLoop):
         self._collisions_local += hits  # summed over the ranks by the next check
 
     def _number_density_after_collisions(self, particles: Particles, st, rows) -> None:
-        """n* of every row again: a ghost that its owner's collisions moved is in no row
-        of this rank, so the rows it changed are not known here."""
-        st.n_ready = False
-        self.scheme.number_density(particles, st)
-        st.n_ready = True
+        """The ghosts refreshed, with a flag of the rows each owner's collision model ran
+        on, then n* again on the rows that hold a flagged particle or read one (a ghost
+        that its owner moved is in no row of this rank): the same kernel on the rows whose
+        n* can have changed, so every other row keeps the very same n*."""
+        moved = np.zeros(particles.size)
+        moved[rows] = 1.0
+        particles.extra[COLLIDED] = moved
+        try:
+            self._refresh(particles, ("x", "v", COLLIDED))
+        finally:
+            moved = particles.extra.pop(COLLIDED) != 0.0
+        mask = self._contact_mask(particles.size)
+        mask[:] = False
+        mark_readers(st.start, st.index, moved, mask)
+        self.scheme.number_density(particles, st, rows=mask)
 
     # neighbour lists ----------------------------------------------------------------------
     def _rebuild(self, at_build: bool = False) -> None:
@@ -406,6 +423,7 @@ class ParallelSimulation(StepLoop):
         cooling = self.step_count - self._repartitioned_at < REPARTITION_COOLDOWN
         self.dec.threshold = np.inf if cooling else self.threshold
         self.dec.rebuild(pt, sort=True)
+        self.dec.select_rows((pt.kind != WALL) & (pt.kind != DUMMY))  # the moving rows
         self.dec.threshold = self.threshold
         if self.dec.rebalances != repartitions:
             self._repartitioned_at = self.step_count

@@ -37,6 +37,7 @@ from mps_core.parallel.buffers import (
     Layout,
     agree_layout,
     all_names,
+    alltoall_counts,
     alltoallv_rows,
     empty_like_layout,
     float_columns,
@@ -51,7 +52,7 @@ from mps_core.parallel.buffers import (
 )
 from mps_core.parallel.comm import any_rank, get_comm
 from mps_core.parallel.partition import stencil_offsets
-from mps_core.particles import FIELDS, Particles
+from mps_core.particles import FIELDS, Particles, take_rows
 
 
 def _group(keys: np.ndarray, nb: int, nranks: int) -> tuple[np.ndarray, np.ndarray]:
@@ -198,6 +199,9 @@ class HaloExchanger:
         self._bucket = np.zeros(0, dtype=np.int64)  # bucket of each local row
         self._send_rows = np.zeros(0, dtype=np.int64)  # local rows to send, by destination
         self._ghost_rows: np.ndarray | None = None  # local rows of the ghosts, as received
+        #: the refresh subset of :meth:`select_rows`: (send rows, send counts, ghost rows,
+        #: receive counts), or None
+        self._subset: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def n_owned(self) -> int:
@@ -250,6 +254,7 @@ class HaloExchanger:
         self._bucket = bucket.copy()
         self._send_rows = self.plan.send_index
         self._ghost_rows = None
+        self._subset = None
         return rebuilt
 
     def _rebuild(self, owner: np.ndarray, counts: np.ndarray) -> None:
@@ -324,11 +329,40 @@ class HaloExchanger:
             set_array(particles, name, new)
         self._bucket = np.concatenate([self._bucket, self.ghost_bucket])
         self._ghost_rows = np.arange(n, n + self.n_ghost, dtype=np.int64)
+        self._subset = None
         return particles
 
-    def exchange_fields(self, particles: Particles, names) -> None:
+    def select_rows(self, mask: np.ndarray) -> None:
+        """The rows a refresh with ``subset=True`` sends and receives: those of the local
+        rows where ``mask`` is true, owned rows as sent and ghost rows as received
+        (collective, after :meth:`exchange`). ``mask`` must be a function of fields that
+        the exchange carried (e.g. the kind: the particles that move), so that the owner
+        of a ghost selects it alike; the subset's counts are checked against the owners'
+        (one ``Alltoall``). A later exchange, drop or update clears the subset."""
+        if self._ghost_rows is None:
+            raise RuntimeError("select_rows needs the ghosts: call exchange first")
+        plan = self._require_plan()
+        mask = np.asarray(mask, dtype=bool).reshape(-1)
+        if mask.size != self._bucket.size:
+            raise ValueError(f"mask of {mask.size} rows for {self._bucket.size} local rows")
+        ranks = np.arange(self.size)
+        send_pick = mask[self._send_rows]
+        send_counts = np.bincount(np.repeat(ranks, plan.send_counts)[send_pick],
+                                  minlength=self.size).astype(np.int64)
+        ghost_pick = mask[self._ghost_rows]
+        recv_counts = np.bincount(np.repeat(ranks, self.recv_counts)[ghost_pick],
+                                  minlength=self.size).astype(np.int64)
+        mismatch = not np.array_equal(alltoall_counts(self.comm, send_counts), recv_counts)
+        if any_rank(mismatch, self.comm):
+            raise ValueError("the refresh subset differs between a ghost's owner and its "
+                             "holder: select rows by a field the exchange carries")
+        self._subset = (self._send_rows[send_pick], send_counts,
+                        self._ghost_rows[ghost_pick], recv_counts)
+
+    def exchange_fields(self, particles: Particles, names, subset: bool = False) -> None:
         """Refresh the ghost rows of the named arrays in place for the current ghost set
-        (collective), e.g. ``("p",)`` or ``("x", "v")``; extras may be named too."""
+        (collective), e.g. ``("p",)`` or ``("x", "v")``; extras may be named too. With
+        ``subset`` only the rows of :meth:`select_rows` are refreshed (float64 arrays)."""
         if self._ghost_rows is None:
             raise RuntimeError("exchange_fields needs the ghosts: call exchange first")
         self._check_rows(particles)
@@ -338,8 +372,16 @@ class HaloExchanger:
                 raise ValueError(f"{name!r} has {get_array(particles, name).shape[0]} rows "
                                  f"for {particles.size} local particles")
         columns = float_columns([get_array(particles, name) for name in names])
+        if subset:
+            if self._subset is None:
+                raise RuntimeError("a subset refresh needs select_rows after the exchange")
+            if columns is None:
+                raise ValueError(f"a subset refresh takes float64 arrays, not {names}")
+            self._refresh_floats(columns, *self._subset)
+            return
         if columns is not None:  # the refreshes of a step: x, v, p, n (float64)
-            self._refresh_floats(columns)
+            self._refresh_floats(columns, self._send_rows, self._require_plan().send_counts,
+                                 self._ghost_rows, self.recv_counts)
             return
         ghosts = self._send_recv(particles, self._layout(particles, names))
         rows = self._ghost_rows
@@ -352,22 +394,23 @@ class HaloExchanger:
             else:
                 target[rows] = ghosts[name]
 
-    def _refresh_floats(self, columns: list[np.ndarray]) -> None:
+    def _refresh_floats(self, columns: list[np.ndarray], send_rows: np.ndarray,
+                        send_counts: np.ndarray, ghost_rows: np.ndarray,
+                        recv_counts: np.ndarray) -> None:
         """exchange_fields of float64 columns ``(n, w)``: packed by a gather kernel into
         one (rows, sum w) message, received rows scattered into the ghost rows (every
         rank takes this path for the same names: the arrays are the same on all)."""
-        plan = self._require_plan()
         width = sum(c.shape[1] for c in columns)
-        send = np.empty((self._send_rows.size, width))
+        send = np.empty((send_rows.size, width))
         off = 0
         for c in columns:
-            gather_rows(c, self._send_rows, send, off)
+            gather_rows(c, send_rows, send, off)
             off += c.shape[1]
-        recv = alltoallv_rows(self.comm, send.view(np.uint8), plan.send_counts,
-                              self.recv_counts, 8 * width).view(np.float64)
+        recv = alltoallv_rows(self.comm, send.view(np.uint8), send_counts, recv_counts,
+                              8 * width).view(np.float64)
         off = 0
         for c in columns:
-            scatter_rows(recv, off, c, self._ghost_rows)
+            scatter_rows(recv, off, c, ghost_rows)
             off += c.shape[1]
 
     def permute(self, particles: Particles, order: np.ndarray) -> None:
@@ -380,6 +423,9 @@ class HaloExchanger:
         self._send_rows = inverse[self._send_rows]
         if self._ghost_rows is not None:
             self._ghost_rows = inverse[self._ghost_rows]
+        if self._subset is not None:
+            send, sc, ghost, rc = self._subset
+            self._subset = (inverse[send], sc, inverse[ghost], rc)
         self._bucket = self._bucket[order]
 
     def sort_local(self, particles: Particles) -> np.ndarray:
@@ -405,9 +451,10 @@ class HaloExchanger:
         for name in all_names(particles):
             arr = get_array(particles, name)
             set_array(particles, name, arr[:keep.size].copy() if prefix
-                      else np.ascontiguousarray(arr[keep]))
+                      else take_rows(arr, keep))
         position = np.cumsum(mask) - 1
         self._send_rows = position[self._send_rows]
         self._bucket = self._bucket[keep]
         self._ghost_rows = None
+        self._subset = None
         return particles

@@ -100,6 +100,11 @@ def test_exchange_fields_refreshes_only_the_named_fields(nprocs):
 
 
 @pytest.mark.parametrize("nprocs", RANKS)
+def test_subset_refresh_sends_only_the_rows_chosen_alike_by_owner_and_holder(nprocs):
+    check(run_mpi("halo", nprocs), "subset_refresh_sends_the_chosen_rows")
+
+
+@pytest.mark.parametrize("nprocs", RANKS)
 def test_halo_tables_rebuild_only_when_owner_or_occupancy_changes(nprocs):
     result = run_mpi("halo", nprocs)
     check(result, "no_rebuild_without_change")

@@ -11,10 +11,13 @@ from mps_core.params import Params, sound_speed_for_depth
 from mps_core.particles import FIELDS, Particles
 
 #: variants: the production defaults (list every step); smoothing with lists kept between
-#: rebuilds; a sound speed so low that the flow reaches it within a few steps
+#: rebuilds, and a collision distance (0.95 l0) at which the model acts (hundreds of
+#: collisions, most in steps that keep the list: the n* recomputed after them is tested);
+#: a sound speed so low that the flow reaches it within a few steps
 VARIANTS = {
     "step": {},
-    "auto_smoothed": {"smoothing": 0.5, "rebuild": "auto", "skin": 0.2},
+    "auto_smoothed": {"smoothing": 0.5, "rebuild": "auto", "skin": 0.2,
+                      "collision_distance": 0.95},
     "too_slow_c": {"c": 0.6},
     "simps": {"scheme": "simps"},
 }

@@ -94,6 +94,25 @@ def sorted_layout(comm, ex, p, x, grid, serial):
                for i in np.flatnonzero(owned))
     out["neighbour_lists_in_serial_order"] = all_true(comm, same)
     g = p.gid
+    # a subset refresh after the sort's permutation (rows chosen by a field the exchange
+    # carried, here the even gids): the chosen ghosts get their owners' new x, the others
+    # keep theirs; a choice the owners do not share is refused on every rank
+    even = g % 2 == 0
+    x_before = p.x.copy()
+    ex.select_rows(even)
+    p.x[owned] += 0.5
+    ex.exchange_fields(p, ("x",), subset=True)
+    ghost = ~owned
+    ok = (np.array_equal(p.x[ghost & even], x_before[ghost & even] + 0.5)
+          and np.array_equal(p.x[ghost & ~even], x_before[ghost & ~even]))
+    p.x[:] = x_before
+    if comm.allreduce(int(np.count_nonzero(ghost & even))):
+        try:
+            ex.select_rows(even & owned)  # the ghosts not chosen: their owners disagree
+            ok = False
+        except ValueError:
+            pass
+    out["subset_refresh_sends_the_chosen_rows"] = all_true(comm, ok)
     p.p[owned] = 5.0 * g[owned]
     ex.exchange_fields(p, ("p",))
     ok = np.array_equal(p.p, 5.0 * g)
