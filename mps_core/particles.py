@@ -10,12 +10,13 @@ bit-for-bit.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit, prange
 
-from mps_core.jit import PARALLEL
+from mps_core.jit import PARALLEL, SERIAL
 
 FLUID = 0  #: fluid particle: moves, pressure computed
 WALL = 1  #: wall particle: fixed, pressure computed (the Dirichlet/Neumann layer)
@@ -63,11 +64,37 @@ class Particles:
         return int(self.x.shape[1])
 
     def permute(self, order: np.ndarray) -> None:
-        """Reorder every array (and the extras) by ``order`` (new[i] = old[order[i]])."""
-        for name in FIELDS:
-            setattr(self, name, take_rows(getattr(self, name), order))
-        for key, arr in self.extra.items():
-            self.extra[key] = take_rows(arr, order)
+        """Reorder every array (and the extras) by ``order`` (new[i] = old[order[i]]).
+
+        A permutation (``order`` of the rows' length) is applied in place, through one
+        scratch array, to the arrays that an earlier reordering made (:func:`mark_owned`):
+        writing into fresh arrays cost 3.4x more (page faults of new memory: 1.34 vs 0.39
+        ms for the 9 arrays of 32 k particles), and the peak is one array instead of one
+        per field. Arrays handed in from outside (the caller may hold them), views and
+        any ``order`` that is a selection get new arrays, as before."""
+        order = np.asarray(order)
+        n = self.size
+        in_place = order.shape == (n,) and order.dtype.kind in "iu" and is_permutation(order)
+        scratch = None
+        done: set[int] = set()
+        for holder, key in [(None, f) for f in FIELDS] + [(self.extra, k) for k in self.extra]:
+            arr = getattr(self, key) if holder is None else holder[key]
+            if id(arr) in done:
+                continue  # the same array under two names: permuted once
+            if in_place and _permutable_in_place(arr, n) and is_owned(arr):
+                if scratch is None:
+                    scratch = np.empty(max(_nbytes(a) for a in self._arrays()), dtype=np.uint8)
+                _permute_in_place(arr, order, scratch)
+                done.add(id(arr))
+                continue
+            new = take_rows(arr, order)
+            if holder is None:
+                setattr(self, key, new)
+            else:
+                holder[key] = new
+
+    def _arrays(self) -> list[np.ndarray]:
+        return [getattr(self, f) for f in FIELDS] + list(self.extra.values())
 
     @staticmethod
     def concatenate(parts: list[Particles]) -> Particles:
@@ -109,4 +136,60 @@ def take_rows(arr: np.ndarray, order: np.ndarray) -> np.ndarray:
     width = math.prod(src.shape[1:])
     if out.size:
         _take_rows(src.reshape(n, width), order, out.reshape(order.size, width))
-    return out
+    return mark_owned(out)
+
+
+#: arrays that the particle code made itself (no caller holds them): id -> array
+_OWNED: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
+
+
+def mark_owned(arr: np.ndarray) -> np.ndarray:
+    """Mark a freshly made array as the particle set's own: :meth:`Particles.permute` may
+    reorder it in place. Returns it."""
+    _OWNED[id(arr)] = arr
+    return arr
+
+
+def is_owned(arr: np.ndarray) -> bool:
+    """Whether ``arr`` was marked by :func:`mark_owned` (and is that very array)."""
+    return _OWNED.get(id(arr)) is arr
+
+
+@njit(**SERIAL)
+def _is_permutation(order, seen):
+    ok = True
+    n = order.size
+    for i in range(n):
+        r = order[i]
+        if r < 0 or r >= n or seen[r]:
+            ok = False
+            break
+        seen[r] = True
+    return ok
+
+
+def is_permutation(order: np.ndarray) -> bool:
+    """Whether ``order`` holds each of 0 .. n-1 exactly once."""
+    return bool(_is_permutation(order, np.zeros(order.size, dtype=np.bool_)))
+
+
+def _nbytes(arr: np.ndarray) -> int:
+    return int(arr.nbytes) if isinstance(arr, np.ndarray) else 0
+
+
+def _permutable_in_place(arr, n: int) -> bool:
+    return (isinstance(arr, np.ndarray) and arr.ndim >= 1 and arr.shape[0] == n
+            and arr.base is None and arr.flags.c_contiguous and arr.flags.writeable
+            and arr.dtype.kind in "biuf")
+
+
+def _permute_in_place(arr: np.ndarray, order: np.ndarray, scratch: np.ndarray) -> None:
+    """arr[:] = arr[order] through ``scratch`` (uint8, at least arr.nbytes)."""
+    n = arr.shape[0]
+    if n == 0:
+        return
+    width = math.prod(arr.shape[1:])
+    src = arr.reshape(n, width)
+    tmp = scratch[:arr.nbytes].view(arr.dtype).reshape(n, width)
+    _take_rows(src, order, tmp)
+    src[...] = tmp

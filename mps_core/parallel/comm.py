@@ -51,6 +51,9 @@ class SerialComm:
     def Allreduce(self, sendbuf, recvbuf, op=None) -> None:
         np.asarray(recvbuf)[...] = np.asarray(sendbuf)
 
+    def Allgather(self, sendbuf, recvbuf) -> None:
+        np.asarray(recvbuf).reshape(-1)[:] = np.asarray(sendbuf).reshape(-1)
+
     def Bcast(self, buf, root: int = 0) -> None:
         return None
 

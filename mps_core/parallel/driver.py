@@ -77,6 +77,8 @@ KERNEL_PHASES = ("viscosity", "collision", "pressure", "pressure_gradient", "nei
 #: the arrays that only moving particles change between rebuilds (walls and dummies never
 #: move): their refreshes send the ghosts that move, not the walls and dummies of the halo
 #: (72 % of the ghosts of the 65 k dam break)
+#: length of a rank's check report before its counts (see ParallelSimulation._check)
+_REPORT = 12
 COLLIDED = "collided"  # transient extra: the rows the collision model ran on (1.0)
 MOVING_FIELDS = frozenset({"x", "v", COLLIDED})
 
@@ -330,8 +332,15 @@ class ParallelSimulation(StepLoop):
         return {KIND_NAMES[k]: int(total[k]) for k in KIND_NAMES}
 
     def _local_kind_counts(self) -> np.ndarray:
+        """Owned particles by kind, counted once per owned set (a rebuild or a restart
+        makes a new ``_owned_idx``: only they change which particles a rank owns)."""
+        cached = getattr(self, "_kind_count_cache", None)
+        if cached is not None and cached[0] is self._owned_idx:
+            return cached[1]
         kind = self.particles.kind[self._owned_idx].astype(np.int64)
-        return np.bincount(kind, minlength=max(KIND_NAMES) + 1).astype(np.int64)
+        counts = np.bincount(kind, minlength=max(KIND_NAMES) + 1).astype(np.int64)
+        self._kind_count_cache = (self._owned_idx, counts)
+        return counts
 
     @property
     def owned(self) -> np.ndarray:
@@ -543,13 +552,25 @@ class ParallelSimulation(StepLoop):
                 fluid &= self.owned
         code, i, vloc = sk.state_check(pt.x, pt.v, pt.p, fluid, self.domain_lo,
                                        self.domain_hi)
-        fail = (int(code), int(pt.gid[i]), pt.x[i].tolist()) if code else None
-        fast = None
+        # one Allgather of a float64 report per rank (gids, counts exact below 2^53):
+        # [code, gid, x(3) | has fast, |u|, gid, x(3) | counts by kind | collisions]
+        d = pt.dim
+        counts = self._local_kind_counts()
+        report = np.zeros(_REPORT + counts.size)
+        if code:
+            report[0:2] = code, pt.gid[i]
+            report[2:2 + d] = pt.x[i]
         if self.step_count and fluid.any():
             vj, j = sk.max_speed(pt.v, fluid)
-            fast = (float(vj), int(pt.gid[j]), pt.x[j].tolist())
-        reports = self.comm.allgather((fail, fast, self._local_kind_counts().tolist(),
-                                       self._collisions_local))
+            report[5:8] = 1.0, vj, pt.gid[j]
+            report[8:8 + d] = pt.x[j]
+        report[_REPORT - 1] = self._collisions_local
+        report[_REPORT:] = counts
+        table = np.empty((self.size, report.size))
+        self.comm.Allgather(report, table)
+        reports = [(None if r[0] == 0 else (int(r[0]), int(r[1]), r[2:2 + d].tolist()),
+                    None if r[5] == 0 else (float(r[6]), int(r[7]), r[8:8 + d].tolist()),
+                    r[_REPORT:], int(r[_REPORT - 1])) for r in table]
         self._collisions_local = 0
         self.collisions += sum(r[3] for r in reports)
         fails = sorted(r[0] for r in reports if r[0] is not None)

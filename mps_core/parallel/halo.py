@@ -52,7 +52,7 @@ from mps_core.parallel.buffers import (
 )
 from mps_core.parallel.comm import any_rank, get_comm
 from mps_core.parallel.partition import stencil_offsets
-from mps_core.particles import FIELDS, Particles, take_rows
+from mps_core.particles import FIELDS, Particles, mark_owned, take_rows
 
 
 def _group(keys: np.ndarray, nb: int, nranks: int) -> tuple[np.ndarray, np.ndarray]:
@@ -326,7 +326,7 @@ class HaloExchanger:
             else:  # not exchanged: ghost rows zero
                 new = np.concatenate([own, np.zeros((self.n_ghost,) + own.shape[1:],
                                                     dtype=own.dtype)])
-            set_array(particles, name, new)
+            set_array(particles, name, mark_owned(new))
         self._bucket = np.concatenate([self._bucket, self.ghost_bucket])
         self._ghost_rows = np.arange(n, n + self.n_ghost, dtype=np.int64)
         self._subset = None
@@ -450,7 +450,7 @@ class HaloExchanger:
         prefix = keep.size == 0 or keep[-1] == keep.size - 1  # ghosts all at the end
         for name in all_names(particles):
             arr = get_array(particles, name)
-            set_array(particles, name, arr[:keep.size].copy() if prefix
+            set_array(particles, name, mark_owned(arr[:keep.size].copy()) if prefix
                       else take_rows(arr, keep))
         position = np.cumsum(mask) - 1
         self._send_rows = position[self._send_rows]

@@ -33,7 +33,7 @@ from mps_core.parallel.buffers import (
 )
 from mps_core.parallel.comm import allreduce_sum, get_comm
 from mps_core.parallel.partition import imbalance, partition
-from mps_core.particles import FIELDS, Particles, take_rows
+from mps_core.particles import FIELDS, Particles, mark_owned, take_rows
 
 _BUCKET = "__bucket__"  # the bucket id travels with the particle row
 
@@ -96,8 +96,8 @@ def migrate(particles: Particles, bucket: np.ndarray, owner: np.ndarray,
     got = unpack(recv, layout)
     if move.size == 0 and recv.shape[0] == 0 and particles.size > 0:
         return sort_by_bucket(particles, bucket)  # nothing left or came: arrays stay
-    joined = {c.name: np.concatenate([take_rows(arrays[c.name], keep), got[c.name]])
-              for c in layout}
+    joined = {c.name: mark_owned(np.concatenate([take_rows(arrays[c.name], keep),
+                                                 got[c.name]])) for c in layout}
     for name in FIELDS:
         setattr(particles, name, joined[name])
     particles.extra = {c.name: joined[c.name] for c in layout
