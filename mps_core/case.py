@@ -567,7 +567,8 @@ def make_simulation(case: Case, comm=None):
                 return ParallelSimulation(
                     case.particles, case.params, comm=comm,
                     method=par.get("partition", "rcb"),
-                    threshold=par.get("balance_threshold", 0.05), cost=cost)
+                    threshold=par.get("balance_threshold", 0.05), cost=cost,
+                    halo_layers=par.get("halo_layers", 2))
             except NotImplementedError as exc:
                 key = "mps.laplacian" if case.params.scheme == "simps" else "mps.scheme"
                 raise CaseConfigError(key, str(exc)) from exc

@@ -211,6 +211,11 @@ properties:
       balance_threshold: {type: number, minimum: 0, default: 0.05,
                           description: "repartition at a list rebuild when the most loaded
                             rank exceeds the mean load by this fraction"}
+      halo_layers: {type: integer, minimum: 1, maximum: 4, default: 2,
+                    description: "depth of each rank's halo in buckets: with 2, the ghosts
+                      serve until a particle has moved half the list radius, and the list
+                      rebuilds between decompositions only sort the rank's rows (1: every
+                      rebuild migrates, balances and exchanges ghosts)"}
       load:
         type: string
         enum: [pairs, kinds]

@@ -41,14 +41,15 @@ class Decomposition:
     """
 
     def __init__(self, grid: BucketGrid, comm=None, method: str = "rcb",
-                 threshold: float = 0.05, cost=None) -> None:
+                 threshold: float = 0.05, cost=None, layers: int = 1) -> None:
         self.grid = grid
         self.comm = get_comm(comm)
         self.method = method
         self.threshold = float(threshold)
         self.cost = cost
+        self.layers = int(layers)
         self.owner: np.ndarray | None = None
-        self.halo = HaloExchanger(grid.shape, self.comm)
+        self.halo = HaloExchanger(grid.shape, self.comm, self.layers)
         self.balance: Balance | None = None
         self.rebalances = 0
         self.counter: np.ndarray | None = None
@@ -121,6 +122,24 @@ class Decomposition:
         t4 = clock()
         for name, dt in zip(self.timers, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
             self.timers[name] += dt
+        return particles
+
+    def margin(self, radius: float) -> float:
+        """How far (m) any particle may move after :meth:`rebuild` while the ghosts still
+        hold every particle within ``radius`` of an owned one: the halo reaches
+        ``layers`` bucket sides beyond a rank's buckets, and an owned particle and its
+        neighbour may move towards each other, so (layers side - radius) / 2 (zero for
+        one layer of buckets of side ``radius``)."""
+        return max(0.0, 0.5 * (self.layers * float(self.grid.side) - float(radius)))
+
+    def resort(self, particles: Particles) -> Particles:
+        """Between rebuilds (no particle has moved :meth:`margin` since the last): the
+        local rows sorted by (bucket, gid) at the current positions, ``counter`` and
+        :attr:`bucket` for them; owners, ghost set and tables unchanged (no
+        communication). Changes ``particles`` in place and returns it."""
+        t0 = time.perf_counter()
+        self.counter = self.halo.resort(particles, buckets_of(particles.x, self.grid))
+        self.timers["sort"] += time.perf_counter() - t0
         return particles
 
     def select_rows(self, mask: np.ndarray) -> None:

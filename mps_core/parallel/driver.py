@@ -77,6 +77,13 @@ KERNEL_PHASES = ("viscosity", "collision", "pressure", "pressure_gradient", "nei
 #: the arrays that only moving particles change between rebuilds (walls and dummies never
 #: move): their refreshes send the ghosts that move, not the walls and dummies of the halo
 #: (72 % of the ghosts of the 65 k dam break)
+#: bucket layers of the halo: one holds every particle within the list radius of an owned
+#: one at the decomposition; the second lets the same ghosts serve until a particle has
+#: moved half the list radius, so most list rebuilds only sort the rank's rows where they
+#: are (Decomposition.resort) and skip migration, balancing and the ghost exchange
+HALO_LAYERS = 2
+#: extra: positions at the last decomposition (what the halo's margin is measured from)
+X_DECOMPOSITION = "x_decomposition"
 #: length of a rank's check report before its counts (see ParallelSimulation._check)
 _REPORT = 12
 COLLIDED = "collided"  # transient extra: the rows the collision model ran on (1.0)
@@ -230,6 +237,10 @@ class ParallelSimulation(StepLoop):
     (or None: particle counts), or a callable mapping the particles to an integer load per
     particle (e.g. :func:`kind_cost`). SI-MPS runs as
     :class:`~mps_core.parallel.ppe.DistributedSIMPS` (the PPE solved over the ranks).
+    ``halo_layers`` (default 2): the halo's depth in buckets; with 2 a list rebuild
+    decomposes afresh only once a particle has moved half the list radius since the last
+    decomposition, the others sort the rank's rows where they are (1: every rebuild
+    migrates, balances and exchanges ghosts).
 
     The interface is that of :class:`~mps_core.simulation.Simulation` (``step``, ``run``,
     ``time``, ``step_count``, ``dt``, ``timers``, ``summary``, ``state_dict``), with every
@@ -240,7 +251,7 @@ class ParallelSimulation(StepLoop):
     def __init__(self, particles: Particles, params, scheme: str | Scheme | None = None,
                  comm=None, *, method: str = "rcb", threshold: float = 0.05,
                  cost: str | Callable[[Particles], np.ndarray] | None = "pairs",
-                 replicated: bool = True) -> None:
+                 replicated: bool = True, halo_layers: int = HALO_LAYERS) -> None:
         if particles.dim != params.dim:
             raise ValueError(f"particles are {particles.dim}D, params.dim is {params.dim}")
         self.comm = get_comm(comm)
@@ -260,10 +271,15 @@ class ParallelSimulation(StepLoop):
         self.scheme.exchange = self._refresh
         self._track_build = params.rebuild == "auto" or params.skin > 0.0
         self.method, self.threshold = method, float(threshold)
+        if int(halo_layers) != halo_layers or halo_layers < 1:
+            raise ValueError(f"halo_layers must be a positive integer, got {halo_layers!r}")
+        self.halo_layers = int(halo_layers)
         self.cost = load_model(cost, self.comm)
         self._busy_mark = 0.0  # kernel seconds at the last load calibration
         self._busy_step = 0  # and its step
         self._balance_check = False  # check the first partition on the first list's loads
+        self._rebalance_now = False  # the load check asks the next rebuild to decompose
+        self.decompositions = 0  # list rebuilds that decomposed afresh (the rest resort)
         self._repartitioned_at = -REPARTITION_COOLDOWN  # step of the last repartition
         self.particles = share_of(particles, self.rank, self.size) if replicated else particles
         if self._track_build:
@@ -296,7 +312,8 @@ class ParallelSimulation(StepLoop):
         return max(1, min(usable, (os.cpu_count() or 1) // local))
 
     def _new_decomposition(self) -> Decomposition:
-        return Decomposition(self.grid, self.comm, self.method, self.threshold, self.cost)
+        return Decomposition(self.grid, self.comm, self.method, self.threshold, self.cost,
+                             layers=self.halo_layers)
 
     def set_partition(self, owner: np.ndarray) -> None:
         """Use ``owner[nbuckets]`` (the rank of every bucket of ``grid``, the same on every
@@ -424,26 +441,32 @@ class ParallelSimulation(StepLoop):
             busy = sum(self.timers[k] for k in KERNEL_PHASES)
             self.cost.calibrate(max(busy - self._busy_mark, 0.0))
             self._busy_mark, self._busy_step = busy, self.step_count
-        before, repartitions = self.dec.balance, self.dec.rebalances
-        # no repartition within REPARTITION_COOLDOWN steps of the last: the measured scale
-        # of a rank applies to the particles it held, so a partition made with it shifts
-        # the loads it was made from (a partition chasing itself moves half the particles
-        # each time)
-        cooling = self.step_count - self._repartitioned_at < REPARTITION_COOLDOWN
-        self.dec.threshold = np.inf if cooling else self.threshold
-        self.dec.rebuild(pt, sort=True)
-        self.dec.select_rows((pt.kind != WALL) & (pt.kind != DUMMY))  # the moving rows
-        self.dec.threshold = self.threshold
-        if self.dec.rebalances != repartitions:
-            self._repartitioned_at = self.step_count
-        if self._distributed and self.dec.balance is not before:
-            self.migrated += int(self.dec.balance.moved)
-        # the first rebuild distributes the starting shares, partitioned on guessed loads:
-        # the next step checks the loads of the list just built (a skin may keep the list,
-        # and with it that partition, for hundreds of steps)
-        self._balance_check = not self._distributed and isinstance(self.cost, PairLoad) \
-            and self.size > 1
-        self._distributed = True
+        if self._decomposition_due():
+            before, repartitions = self.dec.balance, self.dec.rebalances
+            # no repartition within REPARTITION_COOLDOWN steps of the last: the measured
+            # scale of a rank applies to the particles it held, so a partition made with
+            # it shifts the loads it was made from (a partition chasing itself moves half
+            # the particles each time)
+            cooling = self.step_count - self._repartitioned_at < REPARTITION_COOLDOWN
+            self.dec.threshold = np.inf if cooling else self.threshold
+            self.dec.rebuild(pt, sort=True)
+            self.dec.select_rows((pt.kind != WALL) & (pt.kind != DUMMY))  # the moving rows
+            self.dec.threshold = self.threshold
+            pt.extra[X_DECOMPOSITION] = pt.x.copy()  # (at_build: the build positions)
+            self._rebalance_now = False
+            self.decompositions += 1
+            if self.dec.rebalances != repartitions:
+                self._repartitioned_at = self.step_count
+            if self._distributed and self.dec.balance is not before:
+                self.migrated += int(self.dec.balance.moved)
+            # the first rebuild distributes the starting shares, partitioned on guessed
+            # loads: the next step checks the loads of the list just built (a skin may
+            # keep the list, and with it that partition, for hundreds of steps)
+            self._balance_check = not self._distributed and \
+                isinstance(self.cost, PairLoad) and self.size > 1
+            self._distributed = True
+        else:
+            self.dec.resort(pt)  # the same ghosts, rows sorted where they are now
         self._owned_idx = np.flatnonzero(self.dec.owned)
         t1 = _time.perf_counter()
         self.timers["decomposition"] += t1 - t0
@@ -519,6 +542,25 @@ class ParallelSimulation(StepLoop):
             wall_gid[new] = np.where(scanned[new] >= 0, pt.gid[scanned[new]], -1)
         return out
 
+    def _decomposition_due(self) -> bool:
+        """Collective: whether this list rebuild must decompose afresh (migration,
+        balancing, new ghosts): the first, one after a restart or asked for by the load
+        check, or when some particle has moved more than the halo's margin since the last
+        decomposition (:meth:`Decomposition.margin`; walls and dummies never move). With
+        two layers of buckets the margin is half the list radius, about ten rebuilds of
+        a skin of 0.1 re; with one it is zero, and every rebuild decomposes."""
+        pt = self.particles
+        x_dec = pt.extra.get(X_DECOMPOSITION)
+        if not self._distributed or self._rebalance_now or x_dec is None or \
+                x_dec.shape != pt.x.shape or not self.dec.halo.has_ghosts:
+            return True
+        margin = self.dec.margin(self.params.list_radius)
+        if margin <= 0.0:
+            return True
+        moving = (pt.kind != WALL) & (pt.kind != DUMMY)
+        disp = sk.max_displacement(pt.x, x_dec, moving)
+        return float(allreduce_max(np.array([disp]), self.comm)[0]) > margin
+
     def _need_rebuild(self) -> bool:
         """Any rank's largest displacement since the build over skin re / 2 (collective)."""
         p = self.params
@@ -526,6 +568,7 @@ class ParallelSimulation(StepLoop):
             self._balance_check = False
             load = np.array(self.comm.allgather(int(self.cost.load.sum())), dtype=float)
             if load.sum() > 0 and load.max() / load.mean() - 1.0 > self.threshold:
+                self._rebalance_now = True
                 return True  # the rebuild rebalances on the measured loads
         if p.skin == 0.0:
             return False
@@ -687,7 +730,7 @@ class ParallelSimulation(StepLoop):
             time=self.time, step=self.step_count, dt=self.dt, dt_limit=self.dt_limit,
             rng=None,
             particles={f: getattr(full, f) for f in FIELDS},
-            extra=dict(full.extra),
+            extra={k: v for k, v in full.extra.items() if k != X_DECOMPOSITION},
             scheme_stats=copy.deepcopy(self.scheme.stats),
             counters=dict(collisions=self.collisions, rebuilds=self.rebuilds),
             params=self.params.to_dict(), scheme=self.scheme.name,
@@ -703,7 +746,8 @@ class ParallelSimulation(StepLoop):
         self._check_state(state)
         arrays = state["particles"]
         full = Particles(**{f: np.ascontiguousarray(arrays[f]) for f in FIELDS})
-        full.extra = {k: np.ascontiguousarray(v) for k, v in state["extra"].items()}
+        full.extra = {k: np.ascontiguousarray(v) for k, v in state["extra"].items()
+                      if k != X_DECOMPOSITION}
         if self._track_build:
             full.extra.setdefault("x_build", full.x.copy())
         self.particles = share_of(full, self.rank, self.size)

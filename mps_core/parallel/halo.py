@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from mps_core.neighbours import counting_sort
+from mps_core.neighbours import counting_sort, sort_within_buckets
 from mps_core.parallel.buffers import (
     Layout,
     agree_layout,
@@ -104,12 +104,15 @@ class HaloPlan:
     ghost_bucket_counts: np.ndarray
     send_index: np.ndarray
     send_counts: np.ndarray
+    layers: int = 1
 
     @classmethod
     def build(cls, shape, owner: np.ndarray, rank: int, nranks: int,
-              counts: np.ndarray) -> HaloPlan:
+              counts: np.ndarray, layers: int = 1) -> HaloPlan:
         """Tables from the grid ``shape``, ``owner[nbuckets]`` and the particle count of
-        every bucket owned by ``rank`` (``counts[nbuckets]``; other entries ignored)."""
+        every bucket owned by ``rank`` (``counts[nbuckets]``; other entries ignored).
+        ``layers``: the halo's depth in buckets (1: the buckets that touch one of this
+        rank's; 2 adds the next layer, see :class:`~mps_core.parallel.domain.Decomposition`)."""
         shape = np.asarray(shape, dtype=np.int64)
         owner = np.array(owner, dtype=np.int32).reshape(-1)
         nb = int(np.prod(shape))
@@ -122,7 +125,7 @@ class HaloPlan:
         nx, ny = int(shape[0]), int(shape[1])
         bx, by, bz = mine % nx, (mine // nx) % ny, mine // (nx * ny)
         send_keys, recv_keys = [], []
-        for ox, oy, oz in stencil_offsets(shape):
+        for ox, oy, oz in stencil_offsets(shape, layers):
             cx, cy, cz = bx + ox, by + oy, bz + oz
             ok = ((cx >= 0) & (cx < nx) & (cy >= 0) & (cy < ny) & (cz >= 0)
                   & (cz < shape[2]))
@@ -142,7 +145,7 @@ class HaloPlan:
                    counts=counts, send_buckets=send_buckets,
                    send_bucket_counts=send_bucket_counts, ghost_buckets=ghost_buckets,
                    ghost_bucket_counts=ghost_bucket_counts, send_index=send_index,
-                   send_counts=send_counts)
+                   send_counts=send_counts, layers=int(layers))
 
     def with_counts(self, counts: np.ndarray) -> HaloPlan:
         """The plan for a new occupancy under the same owner array: the bucket tables
@@ -184,8 +187,9 @@ class HaloExchanger:
     and the refreshes still find their rows.
     """
 
-    def __init__(self, shape, comm=None) -> None:
+    def __init__(self, shape, comm=None, layers: int = 1) -> None:
         self.comm = get_comm(comm)
+        self.layers = int(layers)
         self.rank = int(self.comm.Get_rank())
         self.size = int(self.comm.Get_size())
         self.shape = np.asarray(shape, dtype=np.int64)
@@ -265,7 +269,8 @@ class HaloExchanger:
             if len(set(sums)) != 1:
                 raise ValueError("ranks hold different owner arrays (partition must be "
                                  "computed from the same weights on every rank)")
-            plan = HaloPlan.build(self.shape, owner, self.rank, self.size, counts)
+            plan = HaloPlan.build(self.shape, owner, self.rank, self.size, counts,
+                                  self.layers)
         # particle count of every ghost bucket, from its owner (same bucket order both sides)
         sizes = np.ascontiguousarray(plan.counts[plan.send_buckets], dtype=np.int64)
         self.ghost_bucket_sizes = alltoallv_rows(
@@ -438,6 +443,26 @@ class HaloExchanger:
                                        int(self.nbuckets))
         if not np.array_equal(order, np.arange(order.size)):
             self.permute(particles, order)
+        return counter
+
+    def resort(self, particles: Particles, bucket: np.ndarray) -> np.ndarray:
+        """Sort the local rows, owned and ghosts, by (bucket, gid) for ``bucket``, the
+        bucket of every local row now (particles move between decompositions: see
+        :meth:`~mps_core.parallel.domain.Decomposition.resort`); the ghost set and the
+        tables stay, following their rows. Returns the seed's ``counter``. The order is
+        the one a fresh exchange and :meth:`sort_local` give: each bucket's rows in gid
+        order."""
+        self._check_rows(particles)
+        if self._ghost_rows is None:
+            raise RuntimeError("resort needs the ghosts: call exchange first")
+        bucket = np.asarray(bucket, dtype=np.int64)
+        if bucket.shape != (particles.size,):
+            raise ValueError(f"{bucket.size} buckets for {particles.size} local rows")
+        order, counter = counting_sort(bucket, int(self.nbuckets))
+        sort_within_buckets(np.asarray(particles.gid, dtype=np.int64), order, counter)
+        if not np.array_equal(order, np.arange(order.size)):
+            self.permute(particles, order)
+        self._bucket = np.ascontiguousarray(bucket[order])
         return counter
 
     def drop_ghosts(self, particles: Particles) -> Particles:

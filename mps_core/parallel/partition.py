@@ -218,9 +218,10 @@ def bucket_graph(shape) -> tuple[np.ndarray, np.ndarray]:
     return xadj, dst[order]
 
 
-def stencil_offsets(shape) -> list[tuple[int, int, int]]:
-    """The 3^d - 1 neighbour offsets (axes of length one are not stepped along)."""
-    r = [1 if int(s) > 1 else 0 for s in shape]
+def stencil_offsets(shape, width: int = 1) -> list[tuple[int, int, int]]:
+    """The (2 width + 1)^d - 1 neighbour offsets, 3^d - 1 for width 1 (axes of length one
+    are not stepped along)."""
+    r = [int(width) if int(s) > 1 else 0 for s in shape]
     return [(ox, oy, oz) for oz in range(-r[2], r[2] + 1) for oy in range(-r[1], r[1] + 1)
             for ox in range(-r[0], r[0] + 1) if (ox, oy, oz) != (0, 0, 0)]
 

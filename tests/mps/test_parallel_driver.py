@@ -136,7 +136,7 @@ def test_direct_mode_simulation_agrees_with_the_parallel_order_to_round_off(refe
 
 
 # two ranks ---------------------------------------------------------------------------
-@pytest.mark.parametrize("variant", ["step", "auto_smoothed"])
+@pytest.mark.parametrize("variant", ["step", "auto_smoothed", "thrown"])
 def test_two_ranks_give_the_serial_particles_by_gid_to_round_off(variant, workdir, reference,
                                                                 two_ranks):
     final = load_npz(workdir / f"final_{variant}_2ranks.npz")
@@ -155,6 +155,18 @@ def test_two_rank_run_migrates_particles_and_rebalances_on_the_way(two_ranks):
     assert stats["rebalances"] >= 1 and 1 < stats["rebalanced_at"] < STEPS["step"]
     assert stats["migrated"] > 1000
     assert stats["imbalance"] < stats["threshold"]
+
+
+def test_two_layer_halo_decomposes_only_once_a_particle_has_moved_half_the_list_radius(
+        two_ranks):
+    # the thrown column moves 3.8 cm in 300 steps, the margin is half the list radius
+    # (2.31 l0 / 2 = 1.4 cm): a few decompositions (particles migrate at them); at the
+    # other rebuilds the ranks sort their rows and keep the ghosts
+    stats = two_ranks["thrown"]
+    assert 2 <= stats["decompositions"] < stats["rebuilds"] / 2
+    assert stats["migrated"] > 0
+    # the 1-layer run decomposes at every rebuild
+    assert two_ranks["step"]["decompositions"] == two_ranks["step"]["rebuilds"]
 
 
 def test_instability_stops_every_rank_with_the_serial_message(reference, two_ranks):

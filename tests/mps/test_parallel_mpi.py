@@ -111,6 +111,19 @@ def test_halo_tables_rebuild_only_when_owner_or_occupancy_changes(nprocs):
     check(result, "occupancy_change_on_one_rank_rebuilds_all")
 
 
+@pytest.mark.parametrize("nprocs", RANKS)
+def test_two_layer_halo_serves_every_move_within_its_margin_and_no_more(nprocs):
+    result = run_mpi("deferred", nprocs)
+    for dim in ("3d", "2d"):
+        inside, beyond = result[f"{dim}_0.999"], result[f"{dim}_2.0"]
+        assert inside["margin"] == pytest.approx(0.05)  # (2 x side 0.1 - radius 0.1) / 2
+        # every particle moved by the margin: the old ghosts complete each owned
+        # particle's neighbourhood, and the resorted rows list them in serial order
+        assert inside["complete"] and inside["sorted"] and inside["serial_order"]
+        # by twice the margin: some owned particle misses a neighbour (the margin is tight)
+        assert beyond["complete"] is False
+
+
 def test_rank_without_particles_still_receives_its_ghosts():
     result = run_mpi("halo", 2)
     for dim in ("3d", "2d"):

@@ -8,7 +8,7 @@ import numpy as np
 
 from mps_core.geometry import dam_break
 from mps_core.params import Params, sound_speed_for_depth
-from mps_core.particles import FIELDS, Particles
+from mps_core.particles import FIELDS, FLUID, Particles
 
 #: variants: the production defaults (list every step); smoothing with lists kept between
 #: rebuilds, and a collision distance (0.95 l0) at which the model acts (hundreds of
@@ -20,7 +20,15 @@ VARIANTS = {
                       "collision_distance": 0.95},
     "too_slow_c": {"c": 0.6},
     "simps": {"scheme": "simps"},
+    "thrown": {"rebuild": "auto", "skin": 0.2},
 }
+#: the "thrown" variant: the column starts at this speed (m/s) along +x, so that within
+#: its steps particles move several times half the list radius (1.4 cm): the 2-layer halo
+#: decomposes afresh a few times and sorts the rank's rows at the other rebuilds
+THROWN_SPEED = 1.0
+#: halo depth of the 2-rank runs by variant (default 2): the "step" run decomposes at
+#: every rebuild, so that particles migrate before its rebalance
+HALO_LAYERS = {"step": 1}
 #: load model of the contract runs (the fluid does the most work per particle)
 COST = {"fluid": 8}
 #: skewed start of the "step" run: two z slabs split at bucket plane 11 (imbalance 0.07
@@ -28,10 +36,10 @@ COST = {"fluid": 8}
 #: run repartitions
 SLAB_PLANE = 11
 THRESHOLD = 0.08
-STEPS = {"step": 300, "auto_smoothed": 200}
+STEPS = {"step": 300, "auto_smoothed": 200, "thrown": 300}
 #: SI-MPS steps (dt = 6.3e-4 s, 5x the E-MPS step: to t = 0.063 s)
 SIMPS_STEPS = 100
-CHECKPOINT_STEP = {"step": 240, "auto_smoothed": 150}
+CHECKPOINT_STEP = {"step": 240, "auto_smoothed": 150, "thrown": 150}
 SNAPSHOT_STEPS = (100, 200, 300)
 
 
@@ -44,6 +52,8 @@ def case(variant: str, **params) -> tuple[Particles, Params]:
     kw.update(params)
     p = Params(l0=l0, dim=3, **kw)
     parts = dam_break(a, l0, p.re_max, dim=3, tank_length=4.5 * a, breadth=4 * l0)
+    if variant == "thrown":
+        parts.v[parts.kind == FLUID, 0] = THROWN_SPEED
     return parts, p
 
 

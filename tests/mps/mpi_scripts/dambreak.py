@@ -14,6 +14,7 @@ from _common import report, run_main, world
 from _dambreak import (
     CHECKPOINT_STEP,
     COST,
+    HALO_LAYERS,
     SIMPS_STEPS,
     SNAPSHOT_STEPS,
     STEPS,
@@ -34,7 +35,8 @@ METHOD = {"step": "rcb", "auto_smoothed": "sfc"}
 def simulation(comm, variant):
     parts, params = case(variant)
     return ParallelSimulation(parts, params, comm=comm, method=METHOD.get(variant, "rcb"),
-                              threshold=THRESHOLD, cost=kind_cost(COST))
+                              threshold=THRESHOLD, cost=kind_cost(COST),
+                              halo_layers=HALO_LAYERS.get(variant, 2))
 
 
 def save(sim, path: Path) -> None:
@@ -74,7 +76,8 @@ def contract(comm, out: Path, variant: str) -> dict:
     stats = sim.parallel_stats()
     stats.update(total=sim.count_by_kind()["total"], steps=sim.step_count,
                  owned_each_step=sorted(set(owned_each_step)), collisions=sim.collisions,
-                 rebuilds=sim.rebuilds, rebalanced_at=rebalanced_at,
+                 rebuilds=sim.rebuilds, decompositions=sim.decompositions,
+                 rebalanced_at=rebalanced_at,
                  migrated_before_rebalance=migrated_before)
     return stats
 
@@ -116,6 +119,7 @@ def main():
     out = Path(sys.argv[1])
     result = {"step": contract(comm, out, "step"),
               "auto_smoothed": contract(comm, out, "auto_smoothed"),
+              "thrown": contract(comm, out, "thrown"),
               "restart_step": restart(comm, out, "step"),
               "restart_auto_smoothed": restart(comm, out, "auto_smoothed"),
               "too_slow_c": unstable(comm),
