@@ -180,13 +180,13 @@ class StepLoop:
             hits = collide(pt, st.start, st.index, self._contact_distance, p.restitution, dt,
                            rows=rows) if rows.size else 0
             self._add_collisions(hits)
-            moved = self._global_max(float(hits))  # did any rank move a particle?
+            moved = float(hits)  # made global with the rebuild test below
             st.n_ready = True
             t4 += t_nd
         t5, nested = clock(), self._nested_s()
         timers["collision"] += t5 - t4
 
-        rebuild = self._need_rebuild()
+        rebuild, moved = self._rebuild_due(moved)  # and did any rank move a particle?
         if rebuild:
             st = None  # let the old lists go before the new ones are allocated
             self._rebuild()
@@ -329,6 +329,11 @@ class Simulation(StepLoop):
         nl = self.search.update(pt, skip_kind=DUMMY, at="x_build")
         walls = self._walls = self.search.nearest(pt, DUMMY, WALL)
         self._state = StepState.build(pt, nl.start, nl.index, self.scheme.refs, walls)
+
+    def _rebuild_due(self, hits: float) -> tuple[bool, float]:
+        """(:meth:`_need_rebuild`, ``hits``): a distributed driver decides both over the
+        ranks in one reduction."""
+        return self._need_rebuild(), hits
 
     def _need_rebuild(self) -> bool:
         p = self.params

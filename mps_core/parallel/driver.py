@@ -563,20 +563,25 @@ class ParallelSimulation(StepLoop):
 
     def _need_rebuild(self) -> bool:
         """Any rank's largest displacement since the build over skin re / 2 (collective)."""
+        return self._rebuild_due(0.0)[0]
+
+    def _rebuild_due(self, hits: float) -> tuple[bool, float]:
+        """Collective: whether the list must be rebuilt (:meth:`_need_rebuild`) and the
+        largest ``hits`` over the ranks (did any rank's collisions move a particle?), in
+        one Allreduce."""
         p = self.params
+        forced = False
         if self._balance_check:
             self._balance_check = False
             load = np.array(self.comm.allgather(int(self.cost.load.sum())), dtype=float)
             if load.sum() > 0 and load.max() / load.mean() - 1.0 > self.threshold:
-                self._rebalance_now = True
-                return True  # the rebuild rebalances on the measured loads
-        if p.skin == 0.0:
-            return False
-        st = self._state
-        disp = sk.max_displacement(self.particles.x, self.particles.extra["x_build"],
-                                   st.moving)
-        disp = float(allreduce_max(np.array([disp]), self.comm)[0])
-        return disp > 0.5 * p.skin * p.re_max
+                self._rebalance_now = forced = True  # rebalance on the measured loads
+        disp = 0.0
+        if p.skin > 0.0 and not forced:
+            disp = sk.max_displacement(self.particles.x, self.particles.extra["x_build"],
+                                       self._state.moving)
+        disp, hits = allreduce_max(np.array([disp, float(hits)]), self.comm)
+        return forced or (p.skin > 0.0 and disp > 0.5 * p.skin * p.re_max), float(hits)
 
     # checks -----------------------------------------------------------------------------
     def _check(self, phase: str = "") -> None:
