@@ -74,9 +74,6 @@ PARALLEL_PHASES = (*PHASES, "halo", "decomposition")
 #: the phases that are kernel work on this rank's particles (waits are in halo, other and
 #: decomposition): what PairLoad.calibrate measures
 KERNEL_PHASES = ("viscosity", "collision", "pressure", "pressure_gradient", "neighbour")
-#: the arrays that only moving particles change between rebuilds (walls and dummies never
-#: move): their refreshes send the ghosts that move, not the walls and dummies of the halo
-#: (72 % of the ghosts of the 65 k dam break)
 #: bucket layers of the halo: one holds every particle within the list radius of an owned
 #: one at the decomposition; the second lets the same ghosts serve until a particle has
 #: moved half the list radius, so most list rebuilds only sort the rank's rows where they
@@ -87,6 +84,9 @@ X_DECOMPOSITION = "x_decomposition"
 #: length of a rank's check report before its counts (see ParallelSimulation._check)
 _REPORT = 12
 COLLIDED = "collided"  # transient extra: the rows the collision model ran on (1.0)
+#: the arrays that only moving particles change between decompositions (walls and dummies
+#: never move): their refreshes send the ghosts that move, not the halo's walls and
+#: dummies (35-40 % of the ghosts of the 65 k dam break)
 MOVING_FIELDS = frozenset({"x", "v", COLLIDED})
 
 
