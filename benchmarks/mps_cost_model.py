@@ -10,16 +10,26 @@ on the same series, term by term, per step and per rank of n particles, P ranks:
                                                       one core (measured); c cores per rank,
                                                       e their thread efficiency (measured
                                                       at 2 threads, assumed for c)
-    decomposition  t_d n                              migration, halo tables, sorts: numpy
-                                                      on one core per rank (measured)
+    decomposition  t_d n / k + t_r n                  t_d: one decomposition (migration,
+                                                      halo tables, ghost exchange, sort),
+                                                      every k steps; t_r: the resort of the
+                                                      rank's rows at every list rebuild
+                                                      (numpy and numba on one core per rank;
+                                                      measured); k: steps between
+                                                      decompositions (the halo's margin over
+                                                      the fastest particle's step)
     halo           sum over the step's exchanges of   g ghosts of a cube of n particles with
-                   m a + b_e g (1/B + 1/B_p)          a halo w = list radius thick:
-                                                      g = (n^(1/3) + 2 w)^3 - n; m = 26
-                                                      neighbour ranks (3D, interior); b_e
-                                                      bytes per ghost of exchange e; a, B:
-                                                      latency and bandwidth of the network;
-                                                      B_p: our pack/copy/unpack rate
-                                                      (measured between 2 ranks here)
+                   m a + b_e f_e g (1/B + 1/B_p)      a halo w = L x list radius thick (L
+                                                      bucket layers): g = (n^(1/3) + 2 w)^3
+                                                      - n; m = 26 neighbour ranks (3D,
+                                                      interior); b_e bytes per ghost of
+                                                      exchange e, f_e the share of the
+                                                      ghosts it sends (x, v: the moving
+                                                      ones); a, B: latency and bandwidth of
+                                                      the network; B_p: our pack/copy/unpack
+                                                      rate (measured between 2 ranks here);
+                                                      the decomposition's full exchange
+                                                      every k steps
     collectives    k (2 a log2 P) + P r / B           k small Allreduces per step (dt,
                                                       displacement, loads); the checks'
                                                       allgather of P records of r bytes
@@ -28,17 +38,27 @@ on the same series, term by term, per step and per rank of n particles, P ranks:
                                                       counter, the owner array): N / q
                                                       buckets of q particles (measured t_g)
 
-Two scenarios: "as built" (the code of today), and "threaded decomposition, distributed
-owner map": the two changes the model shows are needed at the seed's sizes (the
-decomposition's numpy passes run on one core of the rank, t_d n / (c e) once threaded;
-the owner array and per-bucket passes cover only the rank's buckets and its halo, the
-global-grid term goes).
+Two scenarios: "as built" (the code of today: a 2-layer halo, decompositions every k
+steps, a resort at every list rebuild), and "threaded decomposition, distributed owner
+map": the two changes the model shows are needed at the seed's sizes (the decomposition's
+and resort's passes run on one core of the rank, divided by c e once threaded; the owner
+array and per-bucket passes cover only the rank's buckets and its halo, the global-grid
+term goes).
+
+Measured inputs: t_c and t_r from the 2-rank E-MPS run of ``mps_scaling.json`` (lists
+every step; its 20 timed steps hold no decomposition, so its decomposition phase is the
+resorts); t_d from the same run of ``--decomposition-series`` (default
+``mps_scaling_session6_before.json``: the same case with one halo layer, a decomposition
+at every step), scaled for the second layer's doubled ghost exchange.
 
 Assumptions (stated, not measured): one rank per node as the seed; the network's a and B
 (defaults: 2 us and 5 GB/s, the order of FX10's Tofu links; pass your cluster's); every
 rank an interior cube (26 neighbours, the worst case); e = 0.9 on 16 cores (0.93 measured
 at 2 threads here); the list rebuilt every step ('step', as the seed's tables); q = 10
-particles per bucket (a domain mostly of water).
+particles per bucket (a domain mostly of water); k = 43 steps between decompositions (the
+margin, half the list radius, 1.155 l0, over the 0.027 l0 per step of the fastest particle
+of the developed 3D dam break: 0.105 l0 per 3.88 steps, measured); a share 0.62 of the
+ghosts moving (measured in the 65 k dam break: 0.60-0.65).
 
     python benchmarks/mps_cost_model.py        # -> benchmarks/results/mps_cost_model.json
 """
@@ -57,6 +77,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 SCALING = ROOT / "benchmarks" / "results" / "mps_scaling.json"
+#: the same series with one halo layer (a decomposition at every step): t_d
+DECOMPOSITION_SERIES = ROOT / "benchmarks" / "results" / "mps_scaling_session6_before.json"
 DEFAULT_OUT = ROOT / "benchmarks" / "results" / "mps_cost_model.json"
 
 #: the seed's weak-scaling series: nodes, particles (4,194,304 per node), s per step
@@ -64,11 +86,16 @@ SEED_NODES = (12, 48, 192, 768, 1536, 3072, 4800)
 SEED_PER_NODE = 4_194_304
 SEED_TIMES = {12: 0.138, 4800: 0.146}
 
-#: bytes per ghost of the exchanges of one E-MPS step ('step' rebuild): the full ghost
-#: exchange of the rebuild (every field: x, v, p, n, kind, body, gid + x_build), then
-#: x, v after the predictor, after the collisions and after the corrector, p after the
-#: pressure and twice for the dummies' wall pressure
-EXCHANGE_BYTES = (113, 48, 48, 48, 8, 8, 8)
+#: the full ghost exchange of a decomposition, bytes per ghost (every field: x, v, p, n,
+#: kind, body, gid, and the extras x_build, wall_gid, x_decomposition)
+FULL_EXCHANGE_BYTES = 133
+#: bytes per ghost of the refreshes of one E-MPS step and whether they send the moving
+#: ghosts only: x, v after the predictor, after the collisions and after the corrector;
+#: P after the pressure and twice for the dummies' wall pressure
+REFRESH_BYTES = ((48, True), (48, True), (48, True), (8, False), (8, False), (8, False))
+#: the halo's ghost exchange share of a one-layer decomposition (ghosts 2.16 of 9.47 ms
+#: per step in the series of DECOMPOSITION_SERIES): doubled with two layers
+GHOST_EXCHANGE_SHARE = 0.23
 
 
 def grid_pass_cost(buckets: int = 4_000_000, repeats: int = 5) -> float:
@@ -91,18 +118,28 @@ def grid_pass_cost(buckets: int = 4_000_000, repeats: int = 5) -> float:
     return best / buckets
 
 
-def measured(scaling: dict) -> dict:
-    """Per-particle and per-halo costs from the E-MPS 'step' series of mps_scaling.json."""
-    emps = scaling["schemes"]["emps"]
-    two = next(r for r in emps["strong"] if r["ranks"] == 2)
+def _two_ranks(scaling: dict) -> dict:
+    return next(r for r in scaling["schemes"]["emps"]["strong"] if r["ranks"] == 2)
+
+
+def measured(scaling: dict, series: dict, layers: int) -> dict:
+    """Per-particle and per-halo costs from the E-MPS 'step' series of mps_scaling.json
+    (compute, resort, packing) and of the one-layer series (a decomposition)."""
+    two = _two_ranks(scaling)
     steps = two["steps"]
     owned = np.asarray(two["owned_per_rank"], dtype=float)
     compute = np.asarray(two["compute_s_per_rank"], dtype=float) / steps
     t_c = float(np.mean(compute / owned))
-    t_d = float(two["phases_s"]["decomposition"] / steps / owned.max())
+    t_r = float(two["phases_s"]["decomposition"] / steps / owned.max())
+    one = _two_ranks(series)
+    t_d1 = float(one["phases_s"]["decomposition"] / one["steps"] /
+                 max(one["owned_per_rank"]))
+    t_d = t_d1 * (1.0 + GHOST_EXCHANGE_SHARE * (layers - 1))
     halo = two.get("halo_cost") or {}
     pack = halo.get("bandwidth_B_per_s") or 5e8
-    return {"t_c_s_per_particle_step": t_c, "t_d_s_per_particle_step": t_d,
+    return {"t_c_s_per_particle_step": t_c, "t_r_s_per_particle_step": t_r,
+            "t_d_s_per_decomposition_particle": t_d,
+            "t_d_one_layer_s_per_decomposition_particle": t_d1,
             "pack_B_per_s": pack, "halo_measured": halo,
             "source": "schemes.emps.strong[ranks=2]",
             "threads_per_rank": scaling.get("threads_per_rank", 1)}
@@ -119,12 +156,16 @@ def predict(n: int, ranks: int, costs: dict, args: argparse.Namespace,
             fixed: bool = False) -> dict:
     """Seconds per step of each term for ranks of n particles (``fixed``: the threaded
     decomposition and distributed owner map scenario)."""
-    g = ghosts(n, args.halo_width)
+    g = ghosts(n, args.halo_layers * args.list_radius)
     cores = args.cores * args.thread_efficiency
     compute = costs["t_c_s_per_particle_step"] * n / cores
-    decomposition = costs["t_d_s_per_particle_step"] * n / (cores if fixed else 1.0)
+    k = args.decomposition_interval
+    decomposition = (costs["t_d_s_per_decomposition_particle"] / k
+                     + costs["t_r_s_per_particle_step"]) * n / (cores if fixed else 1.0)
     per_byte = 1.0 / args.bandwidth + (1.0 / costs["pack_B_per_s"]) / (cores if fixed else 1.0)
-    halo = sum(26 * args.latency + b * g * per_byte for b in EXCHANGE_BYTES)
+    halo = sum(26 * args.latency + b * (args.moving_share if moving else 1.0) * g * per_byte
+               for b, moving in REFRESH_BYTES)
+    halo += (26 * args.latency + FULL_EXCHANGE_BYTES * g * per_byte) / k
     collectives = (args.allreduces * 2.0 * args.latency * math.log2(max(ranks, 2))
                    + ranks * args.record_bytes / args.bandwidth)
     buckets = (n + g) / args.particles_per_bucket if fixed else n * ranks / \
@@ -143,20 +184,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--thread-efficiency", type=float, default=0.9)
     p.add_argument("--latency", type=float, default=2e-6, help="network latency a, s")
     p.add_argument("--bandwidth", type=float, default=5e9, help="network bandwidth B, B/s")
-    p.add_argument("--halo-width", type=float, default=2.2,
-                   help="halo thickness in l0: the list radius (seed re = 2.0 l0, skin 0.1)")
+    p.add_argument("--list-radius", type=float, default=2.2,
+                   help="list radius in l0 (seed re = 2.0 l0, skin 0.1): a bucket side")
+    p.add_argument("--halo-layers", type=int, default=2, help="bucket layers of the halo")
+    p.add_argument("--decomposition-interval", type=float, default=43.0,
+                   help="steps between decompositions (see the assumptions)")
+    p.add_argument("--moving-share", type=float, default=0.62,
+                   help="share of the ghosts that move (x, v refreshes send those)")
+    p.add_argument("--decomposition-series", type=Path, default=DECOMPOSITION_SERIES)
     p.add_argument("--allreduces", type=int, default=4)
     p.add_argument("--record-bytes", type=int, default=200,
                    help="bytes per rank of the checks' allgather")
     p.add_argument("--particles-per-bucket", type=float, default=10.0)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
     args = p.parse_args(argv)
-    if not args.scaling.exists():
-        print(f"mps_cost_model: {args.scaling} not found: run benchmarks/mps_scaling.py "
-              "first", file=sys.stderr)
-        return 2
+    for path in (args.scaling, args.decomposition_series):
+        if not path.exists():
+            print(f"mps_cost_model: {path} not found: run benchmarks/mps_scaling.py "
+                  "first", file=sys.stderr)
+            return 2
     scaling = json.loads(args.scaling.read_text())
-    costs = measured(scaling)
+    costs = measured(scaling, json.loads(args.decomposition_series.read_text()),
+                     args.halo_layers)
     costs["t_g_s_per_bucket"] = grid_pass_cost()
     scenarios = {}
     for name, fixed in (("as_built", False), ("threaded_decomposition_local_owner_map", True)):
@@ -169,9 +218,10 @@ def main(argv: list[str] | None = None) -> int:
         timespec="seconds"), "command": " ".join(["python", "benchmarks/mps_cost_model.py",
                                                   *(argv if argv is not None else
                                                     sys.argv[1:])]),
-              "assumptions": {k: v for k, v in vars(args).items() if k not in ("out",
-                                                                            "scaling")},
-              "exchange_bytes_per_ghost": EXCHANGE_BYTES,
+              "assumptions": {k: v for k, v in vars(args).items()
+                              if k not in ("out", "scaling", "decomposition_series")},
+              "exchange_bytes_per_ghost": {"full": FULL_EXCHANGE_BYTES,
+                                           "refreshes": REFRESH_BYTES},
               "measured": costs, "scaling_started": scaling.get("started"),
               "scenarios": scenarios}
     args.out.parent.mkdir(parents=True, exist_ok=True)
