@@ -58,7 +58,7 @@ from mps_core.neighbours import (
     nearest_of_kind_direct,
     nearest_of_kind_indirect,
 )
-from mps_core.parallel.comm import allreduce, allreduce_max, allreduce_sum, get_comm
+from mps_core.parallel.comm import allreduce, allreduce_max, allreduce_sum, any_rank, get_comm
 from mps_core.parallel.domain import Decomposition
 from mps_core.parallel.migrate import migrate
 from mps_core.parallel.ppe import DistributedSIMPS
@@ -480,7 +480,13 @@ class ParallelSimulation(StepLoop):
         else:
             nl = build_indirect(pt.x, self.grid, p.list_radius, self.dec.bucket,
                                 rows=owned & (pt.kind != DUMMY))
-        walls = self._dummy_walls(pt)
+        walls, ghosts_covered, unset = self._dummy_walls(pt)
+        if any_rank(unset, self.comm):  # ghosts decomposed before their owner chose walls
+            self.dec.exchange_fields(pt, ("wall_gid",))
+            walls, ghosts_covered, _ = self._dummy_walls(pt)
+        # every rank holds the wall of each of its ghost dummies: it copies their P itself,
+        # and the gradient phase needs one refresh of P instead of two
+        copy_local = not any_rank(not ghosts_covered, self.comm)
         start, index = nl.start, nl.index
         del nl, spare
         if isinstance(self.cost, PairLoad):
@@ -495,7 +501,8 @@ class ParallelSimulation(StepLoop):
         # kernels evaluate owned rows only (new arrays: has_pressure is also ops.include)
         st.moving = st.moving & owned
         st.has_pressure = st.has_pressure & owned
-        st.dummy = st.dummy & owned
+        st.dummy = st.dummy & (owned | copy_local)
+        st.dummy_copy_local = copy_local
         self._state = st
         if not at_build:
             self.rebuilds += 1
@@ -509,14 +516,17 @@ class ParallelSimulation(StepLoop):
         return nearest_of_kind_indirect(pt.x, pt.kind, self.grid, self.dec.bucket,
                                         p.list_radius, DUMMY, WALL)
 
-    def _dummy_walls(self, pt: Particles) -> np.ndarray:
-        """The wall row of every owned dummy (-1 elsewhere), the rows the gradient phase
-        copies P from. Walls and dummies never move, so a dummy keeps the wall that the
-        first scan chose: its gid travels with the dummy as ``extra["wall_gid"]``
-        (migrations, checkpoints) and is looked up among the local walls, owned or ghost
-        (the wall lies within the list radius, so in the halo); a scan runs only when a
-        dummy has no wall gid yet (the first build, a checkpoint without it) or its wall
-        is not found. The scan costs 230 ns per particle at every rebuild otherwise."""
+    def _dummy_walls(self, pt: Particles) -> tuple[np.ndarray, bool, bool]:
+        """(the wall row of every dummy, -1 elsewhere, the rows the gradient phase copies
+        P from; whether every ghost dummy's wall is found here or it has none; whether
+        some ghost dummy's wall is not chosen yet). Walls and dummies never move, so a
+        dummy keeps the wall that the first scan chose: its gid travels with the dummy as
+        ``extra["wall_gid"]`` (migrations, checkpoints, ghosts) and is looked up among
+        the local walls, owned or ghost (an owned dummy's wall lies within the list
+        radius, so in the halo; a ghost dummy's may lie beyond it); a scan runs only when
+        an owned dummy has no wall gid yet (the first build, a checkpoint without it) or
+        its wall is not found. The scan costs 230 ns per particle at every rebuild
+        otherwise."""
         dummy = self.dec.owned & (pt.kind == DUMMY)
         rows = np.flatnonzero(dummy)
         wall_gid = pt.extra.get("wall_gid")
@@ -540,7 +550,15 @@ class ParallelSimulation(StepLoop):
             new = rows[~found]
             out[new] = scanned[new]
             wall_gid[new] = np.where(scanned[new] >= 0, pt.gid[scanned[new]], -1)
-        return out
+        ghosts = np.flatnonzero(~self.dec.owned & (pt.kind == DUMMY))
+        wanted = wall_gid[ghosts]
+        covered = wanted == -1
+        if sorted_gid.size and ghosts.size:
+            loc = np.minimum(np.searchsorted(sorted_gid, wanted), sorted_gid.size - 1)
+            hit = (wanted >= 0) & (sorted_gid[loc] == wanted)
+            out[ghosts[hit]] = wall_rows[loc[hit]]
+            covered |= hit
+        return out, bool(covered.all()), bool(np.any(wanted == -2))
 
     def _decomposition_due(self) -> bool:
         """Collective: whether this list rebuild must decompose afresh (migration,
@@ -701,6 +719,9 @@ class ParallelSimulation(StepLoop):
                     rebalances=int(self.dec.rebalances), migrated=int(self.migrated),
                     imbalance=None if bal is None else float(bal.imbalance),
                     halo_rebuilds=int(self.dec.halo.rebuilds),
+                    decompositions=int(self.decompositions),
+                    dummy_copy_local=bool(self._state is not None
+                                          and self._state.dummy_copy_local),
                     decomposition_s={k: float(v) for k, v in zip(
                         self.dec.timers, allreduce_max(np.array(list(self.dec.timers.values())),
                                                        self.comm), strict=True)})

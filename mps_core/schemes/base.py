@@ -67,6 +67,9 @@ class StepState:
     #: ``particles.n`` already holds n* at the current positions (the collision phase's
     #: pass computed it): the pressure phase does not compute it again
     n_ready: bool = False
+    #: distributed: ``dummy`` holds the ghost dummies too, each rank copying their walls'
+    #: P itself, so the copies need no second refresh
+    dummy_copy_local: bool = False
 
     @classmethod
     def build(cls, particles, start, index, refs,
@@ -116,10 +119,12 @@ class Scheme:
     def copy_dummy_pressure(self, particles, st: StepState) -> None:
         """P of every dummy particle = P of its nearest wall particle. Distributed, the
         walls' P comes first (a dummy's wall may be another rank's), the dummies' copies
-        after (a neighbour's dummy may be another rank's)."""
+        after (a neighbour's dummy may be another rank's), unless every rank copies its
+        ghost dummies' P itself (``st.dummy_copy_local``: it holds all their walls)."""
         self.refresh(particles, ("p",))
         kernels.copy_pressure(particles.p, st.dummy_wall, st.dummy)
-        self.refresh(particles, ("p",))
+        if not st.dummy_copy_local:
+            self.refresh(particles, ("p",))
 
     def _vector_work(self, n: int, d: int) -> np.ndarray:
         """One (n, d) work array, shared by the viscosity and the pressure-gradient phases

@@ -165,6 +165,9 @@ def test_two_layer_halo_decomposes_only_once_a_particle_has_moved_half_the_list_
     stats = two_ranks["thrown"]
     assert 2 <= stats["decompositions"] < stats["rebuilds"] / 2
     assert stats["migrated"] > 0
+    # every ghost dummy's wall is held too: the ranks copy the dummies' P themselves, one
+    # refresh of P in the gradient phase instead of two (the results are the serial's)
+    assert stats["dummy_copy_local"]
     # the 1-layer run decomposes at every rebuild
     assert two_ranks["step"]["decompositions"] == two_ranks["step"]["rebuilds"]
 
