@@ -424,9 +424,11 @@ class ParallelSimulation(StepLoop):
 
     # neighbour lists ----------------------------------------------------------------------
     def _rebuild(self, at_build: bool = False) -> None:
-        """Collective: decomposition (migration, balancing, halo) and the step's lists at
-        the current positions, or at the stored build positions (``at_build``: a restart
-        in 'auto' mode rebuilds the list of the uninterrupted run without moving anyone)."""
+        """Collective: a decomposition (migration, balancing, halo) when one is due
+        (:meth:`_decomposition_due`), else a resort of the rank's rows, and the step's
+        lists at the current positions, or at the stored build positions (``at_build``: a
+        restart in 'auto' mode rebuilds the list of the uninterrupted run without moving
+        anyone)."""
         pt = self.particles
         # the old list is written over by the new one (and sizes its one-pass build)
         spare = None if self._state is None else NeighbourList(
