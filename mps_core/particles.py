@@ -110,13 +110,20 @@ class Particles:
 
 
 @njit(**PARALLEL)
+def gather_rows(src, index, out, offset):
+    """out[q, offset:offset + w] = src[index[q], :] (2-D arrays, src (n, w)): the gather of
+    every reordering and of the halo's messages (a float column packed straight into the
+    message, no temporary)."""
+    w = src.shape[1]
+    for q in prange(index.size):
+        r = index[q]
+        for k in range(w):
+            out[q, offset + k] = src[r, k]
+
+
 def _take_rows(src, order, out):
     """out[i, :] = src[order[i], :] (2-D views)."""
-    w = src.shape[1]
-    for i in prange(order.size):
-        r = order[i]
-        for k in range(w):
-            out[i, k] = src[r, k]
+    gather_rows(src, order, out, 0)
 
 
 def take_rows(arr: np.ndarray, order: np.ndarray) -> np.ndarray:

@@ -109,17 +109,6 @@ def unpack(buf: np.ndarray, layout: Layout) -> dict[str, np.ndarray]:
 
 
 @njit(**PARALLEL)
-def gather_rows(src, index, out, offset):
-    """out[q, offset:offset + w] = src[index[q], :] (src (n, w)): a float column packed
-    straight into the message, no temporary."""
-    w = src.shape[1]
-    for q in prange(index.size):
-        r = index[q]
-        for k in range(w):
-            out[q, offset + k] = src[r, k]
-
-
-@njit(**PARALLEL)
 def scatter_rows(buf, offset, dst, index):
     """dst[index[q], :] = buf[q, offset:offset + w] (dst (n, w)): a received float column
     written straight into the ghost rows."""

@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from mps_core.neighbours import counting_sort, sort_within_buckets
+from mps_core.neighbours import counting_sort
 from mps_core.parallel.buffers import (
     Layout,
     agree_layout,
@@ -41,7 +41,6 @@ from mps_core.parallel.buffers import (
     alltoallv_rows,
     empty_like_layout,
     float_columns,
-    gather_rows,
     get_array,
     layout_of,
     pack,
@@ -51,8 +50,9 @@ from mps_core.parallel.buffers import (
     unpack,
 )
 from mps_core.parallel.comm import any_rank, get_comm
+from mps_core.parallel.migrate import bucket_gid_sort
 from mps_core.parallel.partition import stencil_offsets
-from mps_core.particles import FIELDS, Particles, mark_owned, take_rows
+from mps_core.particles import FIELDS, Particles, gather_rows, mark_owned, take_rows
 
 
 def _group(keys: np.ndarray, nb: int, nranks: int) -> tuple[np.ndarray, np.ndarray]:
@@ -458,8 +458,7 @@ class HaloExchanger:
         bucket = np.asarray(bucket, dtype=np.int64)
         if bucket.shape != (particles.size,):
             raise ValueError(f"{bucket.size} buckets for {particles.size} local rows")
-        order, counter = counting_sort(bucket, int(self.nbuckets))
-        sort_within_buckets(np.asarray(particles.gid, dtype=np.int64), order, counter)
+        order, counter = bucket_gid_sort(bucket, particles.gid, self.nbuckets)
         if not np.array_equal(order, np.arange(order.size)):
             self.permute(particles, order)
         self._bucket = np.ascontiguousarray(bucket[order])

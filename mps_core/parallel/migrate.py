@@ -54,9 +54,16 @@ def bucket_gid_order(bucket: np.ndarray, gid: np.ndarray) -> np.ndarray:
     if bucket.size == 0:
         return np.zeros(0, dtype=np.int64)
     bucket = np.asarray(bucket, dtype=np.int64)
-    order, counter = counting_sort(bucket, int(bucket.max()) + 1)
+    return bucket_gid_sort(bucket, gid, int(bucket.max()) + 1)[0]
+
+
+def bucket_gid_sort(bucket: np.ndarray, gid: np.ndarray,
+                    nbuckets: int) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`bucket_gid_order`, the seed's ``counter[nbuckets + 1]`` of the sorted
+    buckets) for buckets below ``nbuckets``."""
+    order, counter = counting_sort(np.asarray(bucket, dtype=np.int64), int(nbuckets))
     sort_within_buckets(np.asarray(gid, dtype=np.int64), order, counter)
-    return order
+    return order, counter
 
 
 def sort_by_bucket(particles: Particles, bucket: np.ndarray) -> np.ndarray:
