@@ -121,11 +121,6 @@ def gather_rows(src, index, out, offset):
             out[q, offset + k] = src[r, k]
 
 
-def _take_rows(src, order, out):
-    """out[i, :] = src[order[i], :] (2-D views)."""
-    gather_rows(src, order, out, 0)
-
-
 def take_rows(arr: np.ndarray, order: np.ndarray) -> np.ndarray:
     """``arr[order]`` as a new C-contiguous array (rows of any trailing shape), by a gather
     kernel: numpy's fancy indexing of an (n, 3) array costs 12x more (5.2 vs 0.43 ms for
@@ -142,7 +137,7 @@ def take_rows(arr: np.ndarray, order: np.ndarray) -> np.ndarray:
     out = np.empty((order.size,) + src.shape[1:], dtype=src.dtype)
     width = math.prod(src.shape[1:])
     if out.size:
-        _take_rows(src.reshape(n, width), order, out.reshape(order.size, width))
+        gather_rows(src.reshape(n, width), order, out.reshape(order.size, width), 0)
     return mark_owned(out)
 
 
@@ -198,5 +193,5 @@ def _permute_in_place(arr: np.ndarray, order: np.ndarray, scratch: np.ndarray) -
     width = math.prod(arr.shape[1:])
     src = arr.reshape(n, width)
     tmp = scratch[:arr.nbytes].view(arr.dtype).reshape(n, width)
-    _take_rows(src, order, tmp)
+    gather_rows(src, order, tmp, 0)
     src[...] = tmp

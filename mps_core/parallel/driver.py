@@ -483,12 +483,17 @@ class ParallelSimulation(StepLoop):
             nl = build_indirect(pt.x, self.grid, p.list_radius, self.dec.bucket,
                                 rows=owned & (pt.kind != DUMMY))
         walls, ghosts_covered, unset = self._dummy_walls(pt)
-        if any_rank(unset, self.comm):  # ghosts decomposed before their owner chose walls
+        # (any rank's ghosts decomposed before their owner chose walls, any rank lacking
+        # the wall of a ghost dummy): one reduction
+        unset, uncovered = allreduce_max(np.array([unset, not ghosts_covered], dtype=np.int64),
+                                         self.comm)
+        if unset:
             self.dec.exchange_fields(pt, ("wall_gid",))
             walls, ghosts_covered, _ = self._dummy_walls(pt)
+            uncovered = any_rank(not ghosts_covered, self.comm)
         # every rank holds the wall of each of its ghost dummies: it copies their P itself,
         # and the gradient phase needs one refresh of P instead of two
-        copy_local = not any_rank(not ghosts_covered, self.comm)
+        copy_local = not uncovered
         start, index = nl.start, nl.index
         del nl, spare
         if isinstance(self.cost, PairLoad):
@@ -529,38 +534,31 @@ class ParallelSimulation(StepLoop):
         an owned dummy has no wall gid yet (the first build, a checkpoint without it) or
         its wall is not found. The scan costs 230 ns per particle at every rebuild
         otherwise."""
-        dummy = self.dec.owned & (pt.kind == DUMMY)
-        rows = np.flatnonzero(dummy)
         wall_gid = pt.extra.get("wall_gid")
         out = np.full(pt.size, -1, dtype=np.int32)
         if wall_gid is None or wall_gid.shape != (pt.size,):
             wall_gid = np.full(pt.size, -2, dtype=np.int64)  # -2: not chosen yet
             pt.extra["wall_gid"] = wall_gid
+        # one gid lookup for every local dummy, owned and ghost
+        rows = np.flatnonzero(pt.kind == DUMMY)
         wanted = wall_gid[rows]
         wall_rows = np.flatnonzero(pt.kind == WALL)
-        by_gid = np.argsort(pt.gid[wall_rows], kind="stable")
-        wall_rows = wall_rows[by_gid]
+        wall_rows = wall_rows[np.argsort(pt.gid[wall_rows], kind="stable")]
         sorted_gid = pt.gid[wall_rows]
-        found = np.zeros(rows.size, dtype=bool)
-        if sorted_gid.size:
-            loc = np.minimum(np.searchsorted(sorted_gid, wanted), sorted_gid.size - 1)
-            found = (wanted >= 0) & (sorted_gid[loc] == wanted)
-            out[rows[found]] = wall_rows[loc[found]]
-        found |= wanted == -1  # no wall within the radius: none now either
-        if not found.all():
-            scanned = self._wall_scan(pt)
-            new = rows[~found]
-            out[new] = scanned[new]
-            wall_gid[new] = np.where(scanned[new] >= 0, pt.gid[scanned[new]], -1)
-        ghosts = np.flatnonzero(~self.dec.owned & (pt.kind == DUMMY))
-        wanted = wall_gid[ghosts]
-        covered = wanted == -1
-        if sorted_gid.size and ghosts.size:
+        found = wanted == -1  # no wall within the radius: none now either
+        if sorted_gid.size and rows.size:
             loc = np.minimum(np.searchsorted(sorted_gid, wanted), sorted_gid.size - 1)
             hit = (wanted >= 0) & (sorted_gid[loc] == wanted)
-            out[ghosts[hit]] = wall_rows[loc[hit]]
-            covered |= hit
-        return out, bool(covered.all()), bool(np.any(wanted == -2))
+            out[rows[hit]] = wall_rows[loc[hit]]
+            found |= hit
+        owned = self.dec.owned[rows]
+        missing = rows[owned & ~found]  # owned dummies without a wall: the scan chooses
+        if missing.size:
+            scanned = self._wall_scan(pt)
+            out[missing] = scanned[missing]
+            wall_gid[missing] = np.where(scanned[missing] >= 0, pt.gid[scanned[missing]], -1)
+        ghost = ~owned
+        return out, bool(found[ghost].all()), bool(np.any(wanted[ghost] == -2))
 
     def _decomposition_due(self) -> bool:
         """Collective: whether this list rebuild must decompose afresh (migration,

@@ -32,7 +32,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from mps_core.neighbours import counting_sort
 from mps_core.parallel.buffers import (
     Layout,
     agree_layout,
@@ -437,13 +436,9 @@ class HaloExchanger:
         """Sort the local rows by bucket, ghosts among owned (stable: inside a bucket the
         owner's (bucket, gid) order stays); returns the seed's ``counter[nbuckets + 1]``
         for the bucket-sorted neighbour search."""
-        # a stable counting sort: the order of a stable argsort, in O(n + nbuckets)
-        # (argsort: 2 ms per step for 35 k rows)
-        order, counter = counting_sort(np.asarray(self._bucket, dtype=np.int64),
-                                       int(self.nbuckets))
-        if not np.array_equal(order, np.arange(order.size)):
-            self.permute(particles, order)
-        return counter
+        # inside a bucket the rows are already in gid order (one owner per bucket), so
+        # the (bucket, gid) sort of resort is the stable sort by bucket
+        return self.resort(particles, self._bucket)
 
     def resort(self, particles: Particles, bucket: np.ndarray) -> np.ndarray:
         """Sort the local rows, owned and ghosts, by (bucket, gid) for ``bucket``, the
@@ -453,8 +448,6 @@ class HaloExchanger:
         the one a fresh exchange and :meth:`sort_local` give: each bucket's rows in gid
         order."""
         self._check_rows(particles)
-        if self._ghost_rows is None:
-            raise RuntimeError("resort needs the ghosts: call exchange first")
         bucket = np.asarray(bucket, dtype=np.int64)
         if bucket.shape != (particles.size,):
             raise ValueError(f"{bucket.size} buckets for {particles.size} local rows")
