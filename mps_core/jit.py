@@ -22,7 +22,24 @@ SERIAL = dict(cache=True, fastmath=False, error_model="numpy", boundscheck=False
 
 
 def set_threads(threads: int | None) -> int:
-    """Set the numba thread count (None or 0: all cores); returns the count in use."""
+    """Set the numba thread count (None or 0: all cores), and cap the BLAS threads of numpy
+    and scipy (OpenBLAS) at the same count; returns the count in use.
+
+    The cap matters under MPI: every rank's OpenBLAS otherwise starts one spinning thread per
+    core for the dot products of the PPE solver, and two ranks on two cores ran SI-MPS 7x
+    slower (2.27 s against 0.29 s per step, 65 k dam break, when OMP_NUM_THREADS was unset).
+    """
     if threads:
-        numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
+        count = min(int(threads), numba.config.NUMBA_NUM_THREADS)
+        numba.set_num_threads(count)
+        limit_blas_threads(count)
     return numba.get_num_threads()
+
+
+def limit_blas_threads(count: int) -> None:
+    """Cap the threads of every BLAS library loaded by numpy and scipy at ``count``
+    (threadpoolctl; libraries loaded later are not capped, so scipy's is loaded first)."""
+    import scipy.sparse.linalg  # noqa: F401  (loads scipy's own OpenBLAS)
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=int(count), user_api="blas")
