@@ -190,51 +190,86 @@ def _run(nprocs: int, args: argparse.Namespace, breadth_cells: int, serial: bool
     return json.loads(lines[0][len("RESULT "):])
 
 
-def _median(args: argparse.Namespace, *spec) -> dict:
-    """The run of median seconds per step of ``--repeats`` runs of ``_run(*spec)`` (this
-    machine is shared: single runs vary by 10 %), with every repeat's time."""
-    runs = sorted((_run(spec[0], args, *spec[1:]) for _ in range(args.repeats)),
-                  key=lambda r: r["s_per_step"])
-    out = runs[len(runs) // 2]
-    out["s_per_step_repeats"] = [r["s_per_step"] for r in runs]
+def _median(runs: list[dict]) -> dict:
+    """The run of median seconds per step of the repeats of one configuration, with every
+    repeat's time."""
+    ranked = sorted(runs, key=lambda r: r["s_per_step"])
+    out = dict(ranked[len(ranked) // 2])
+    out["s_per_step_repeats"] = [r["s_per_step"] for r in ranked]
     return out
 
 
+def _rounds(args: argparse.Namespace, specs: dict) -> dict:
+    """Every configuration of ``specs`` (name -> arguments of :func:`_run`) run once per
+    round, ``--repeats`` rounds: the repeats of one configuration are spread over the whole
+    series, so a slow spell of this shared machine hits every configuration alike. Returns
+    name -> the list of its runs, in round order."""
+    runs = {name: [] for name in specs}
+    for _ in range(args.repeats):
+        for name, spec in specs.items():
+            runs[name].append(_run(spec[0], args, *spec[1:]))
+    return runs
+
+
+def _paired(num: list[dict], den: list[dict], scale: float = 1.0) -> float:
+    """Median over the rounds of scale x (num seconds per step / den seconds per step), the
+    two runs of a round taken minutes apart at most."""
+    ratios = sorted(scale * a["s_per_step"] / b["s_per_step"]
+                    for a, b in zip(num, den, strict=True))
+    return float(ratios[len(ratios) // 2])
+
+
 def _series(args: argparse.Namespace, scheme: str) -> dict:
-    """Serial baseline, ceiling, strong and weak series of one scheme (each run the median
-    of ``--repeats``)."""
-    serial = _median(args, 1, args.breadth_cells, True, scheme)
+    """Serial baseline, ceiling, strong and weak series of one scheme: each run the median
+    of ``--repeats``, the runs interleaved (:func:`_rounds`); efficiencies from the medians
+    and, as ``efficiency_paired``, the median of the per-round ratios."""
+    cells = args.breadth_cells
+    specs = {"serial": (1, cells, True, scheme)}
+    for r in args.ranks:
+        if r > 1:
+            specs[f"ceiling{r}"] = (r, cells, True, scheme)
+            specs[f"wide{r}"] = (1, cells * r, True, scheme)
+            specs[f"weak{r}"] = (r, cells * r, False, scheme)
+        specs[f"strong{r}"] = (r, cells, False, scheme)
+    runs = _rounds(args, specs)
+    serial = _median(runs["serial"])
     ceiling, strong, weak = [], [], []
     for r in args.ranks:
         if r > 1:
-            run = _median(args, r, args.breadth_cells, True, scheme)
-            run.update(ranks=r, efficiency=serial["s_per_step"] / run["s_per_step"])
+            run = _median(runs[f"ceiling{r}"])
+            run.update(ranks=r, efficiency=serial["s_per_step"] / run["s_per_step"],
+                       efficiency_paired=_paired(runs["serial"], runs[f"ceiling{r}"]))
             ceiling.append(run)
             print(f"{scheme} ceiling {r} independent serial runs: {run['s_per_step'] * 1e3:.1f}"
                   f" ms/step, efficiency {run['efficiency']:.2f}", file=sys.stderr)
     for r in args.ranks:
-        run = _median(args, r, args.breadth_cells, False, scheme)
+        run = _median(runs[f"strong{r}"])
         run.update(ranks=r, speedup_vs_serial=serial["s_per_step"] / run["s_per_step"],
-                   efficiency=serial["s_per_step"] / run["s_per_step"] / r)
+                   efficiency=serial["s_per_step"] / run["s_per_step"] / r,
+                   efficiency_paired=_paired(runs["serial"], runs[f"strong{r}"], 1.0 / r))
         strong.append(run)
         print(f"{scheme} strong {r} ranks: {run['s_per_step'] * 1e3:.1f} ms/step, speedup "
-              f"{run['speedup_vs_serial']:.2f}, efficiency {run['efficiency']:.2f}, "
-              f"communication {run['share']['communication']:.1%}, compute imbalance "
+              f"{run['speedup_vs_serial']:.2f}, efficiency {run['efficiency']:.2f} "
+              f"(paired {run['efficiency_paired']:.2f}), communication "
+              f"{run['share']['communication']:.1%}, compute imbalance "
               f"{run['compute_imbalance']:.1%}", file=sys.stderr)
     for r in args.ranks:
-        wide = serial if r == 1 else _median(args, 1, args.breadth_cells * r, True, scheme)
-        run = dict(serial) if r == 1 else _median(args, r, args.breadth_cells * r, False,
-                                                  scheme)
+        wide_runs = runs["serial"] if r == 1 else runs[f"wide{r}"]
+        wide = _median(wide_runs)
+        run = dict(serial) if r == 1 else _median(runs[f"weak{r}"])
         # the ideal time of the R-times wider channel on R ranks is its serial time / R
         # (its work is not exactly R times the narrow one's: the end walls do not widen)
-        run.update(ranks=r, breadth_cells=args.breadth_cells * r,
+        run.update(ranks=r, breadth_cells=cells * r,
                    serial_s_per_step=wide["s_per_step"],
                    work_ratio=wide["s_per_step"] / serial["s_per_step"],
-                   efficiency=wide["s_per_step"] / (r * run["s_per_step"]))
+                   efficiency=wide["s_per_step"] / (r * run["s_per_step"]),
+                   efficiency_paired=1.0 if r == 1 else
+                   _paired(wide_runs, runs[f"weak{r}"], 1.0 / r))
         weak.append(run)
         print(f"{scheme} weak {r} ranks: {run['particles']} particles, "
               f"{run['s_per_step'] * 1e3:.1f} ms/step (serial {wide['s_per_step'] * 1e3:.1f}),"
-              f" efficiency {run['efficiency']:.2f}", file=sys.stderr)
+              f" efficiency {run['efficiency']:.2f} (paired {run['efficiency_paired']:.2f})",
+              file=sys.stderr)
     return {"serial": serial, "ceiling": ceiling, "strong": strong, "weak": weak}
 
 
@@ -252,7 +287,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--method", default="rcb", choices=["rcb", "sfc", "metis"])
     p.add_argument("--threshold", type=float, default=0.05)
     p.add_argument("--repeats", type=int, default=3,
-                   help="runs of every configuration; the median is reported")
+                   help="runs of every configuration, interleaved (one of each per round); "
+                        "the median is reported")
     p.add_argument("--schemes", nargs="+", default=["emps", "simps"],
                    choices=["emps", "simps"])
     p.add_argument("--scheme", default="emps", help=argparse.SUPPRESS)

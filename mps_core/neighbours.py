@@ -161,6 +161,37 @@ def grid_keys(x: np.ndarray, grid: BucketGrid, out: np.ndarray) -> None:
     x_keys(x, float(grid.lo[0]), SLABS / float(grid.side), int(grid.shape[0]) * SLABS, out)
 
 
+#: bits of the gid in :func:`order_keys` (gids from 0 to 2^40 - 1)
+GID_BITS = 40
+
+
+@njit(**PARALLEL)
+def _order_keys(x, gid, lo, per_slab, nkeys, out):
+    """out[i] = x_key(x_i) 2^GID_BITS + gid_i; returns the number of gids out of range."""
+    bad = 0
+    for i in prange(x.shape[0]):
+        g = gid[i]
+        bad += (g < 0) | (g >> GID_BITS != 0)
+        out[i] = (np.int64(x_key(x[i, 0], lo, per_slab, nkeys)) << GID_BITS) | g
+    return bad
+
+
+def order_keys(x: np.ndarray, gid: np.ndarray, grid: BucketGrid) -> np.ndarray:
+    """The within-bucket order of the particles as one int64 per particle: (x slab of
+    :func:`x_key`, gid). Sorting each bucket by it (:func:`bucket_order`) gives the order
+    the trimmed scan needs (slabs ascending) and fixes the order inside a slab by gid, so
+    the order, and with it every neighbour list's order and every sum's rounding, is a
+    function of the positions and gids alone: the same on one rank and on many, and after
+    a restart."""
+    out = np.empty(x.shape[0], dtype=np.int64)
+    if x.shape[0]:
+        bad = _order_keys(x, np.asarray(gid, dtype=np.int64), float(grid.lo[0]),
+                          SLABS / float(grid.side), int(grid.shape[0]) * SLABS, out)
+        if bad:
+            raise ValueError(f"{bad} particle gids outside 0 .. 2^{GID_BITS} - 1")
+    return out
+
+
 @njit(**SERIAL)
 def _slab_counts(bucket, keys, nx, out):
     """out[b SLABS + q + 1] += 1 for every particle in slab q of bucket b."""
@@ -435,16 +466,15 @@ def sort_within_buckets(key, order, counter):
             order[r + 1] = item
 
 
-def bucket_order(x: np.ndarray, bucket: np.ndarray, grid: BucketGrid):
-    """(order, counter): the counting sort by bucket, then (stable) by x slab of width
-    side/SLABS within each bucket (:func:`x_key`), the order in which :func:`build_direct`
-    can trim its runs (``trim=True``). Slabs, not x itself, keep the previous order inside
-    a slab and with it the memory locality of the lattice (an exact x sort scrambles y and
-    z and cost 28 % of the E-MPS step on 1.3 M particles)."""
+def bucket_order(x: np.ndarray, bucket: np.ndarray, grid: BucketGrid, gid: np.ndarray):
+    """(order, counter): the counting sort by bucket, then each bucket by (x slab of width
+    side/SLABS, gid) (:func:`order_keys`), the order in which :func:`build_direct` can trim
+    its runs (``trim=True``) and the one the distributed driver gives its rows on any
+    number of ranks. Slabs, not x itself: an exact x sort scrambles y and z and with them
+    the memory locality of the lattice (it cost 28 % of the E-MPS step on 1.3 M
+    particles); inside a slab of a bucket (a few particles) the gid decides."""
     order, counter = counting_sort(bucket, grid.count)
-    key = np.empty(x.shape[0], dtype=np.int32)
-    grid_keys(x, grid, key)
-    sort_within_buckets(key, order, counter)
+    sort_within_buckets(order_keys(x, gid, grid), order, counter)
     return order, counter
 
 
@@ -702,7 +732,7 @@ class NeighbourSearch:
         self.outside = int(bucket_of(x, self.grid.lo, self.grid.side, self.grid.shape, bucket))
         if self.mode == "direct":
             self.counter = None  # the last one goes before the new one (grid-sized)
-            order, counter = bucket_order(x, bucket, self.grid)
+            order, counter = bucket_order(x, bucket, self.grid, particles.gid)
             particles.permute(order)
             if carry is not None:
                 self.carried = np.empty(n, dtype=np.int32)

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from mps_core.neighbours import BucketGrid
+from mps_core.neighbours import BucketGrid, bucket_of, order_keys
 from mps_core.parallel.comm import get_comm
 from mps_core.parallel.halo import HaloExchanger
 from mps_core.parallel.migrate import (
@@ -53,6 +53,9 @@ class Decomposition:
         self.balance: Balance | None = None
         self.rebalances = 0
         self.counter: np.ndarray | None = None
+        #: local rows outside the grid at the last sort (they sit in an edge bucket that
+        #: does not contain them, so the neighbour scan may not trim its runs)
+        self.outside = 0
         #: seconds of the rebuilds: load measure, repartition and migration ("balance"),
         #: halo tables ("tables"), ghost exchange ("ghosts"), local sort ("sort")
         self.timers = dict.fromkeys(("balance", "tables", "ghosts", "sort"), 0.0)
@@ -89,7 +92,8 @@ class Decomposition:
         (repartitioning first on the first call or above the threshold), rebuild the halo
         tables if anything changed, and append fresh ghosts. Changes ``particles`` in
         place and returns it: owned rows sorted by (bucket, gid), then the ghosts; with
-        ``sort`` every row sorted by bucket (ghosts interleaved) and ``counter`` set."""
+        ``sort`` every row sorted as :meth:`resort` sorts them (ghosts interleaved) and
+        ``counter`` set."""
         # without ghosts (after drop_ghosts) the rows may have changed in order and number
         clock = time.perf_counter
         t0 = clock()
@@ -118,7 +122,7 @@ class Decomposition:
         t2 = clock()
         self.halo.exchange(particles)
         t3 = clock()
-        self.counter = self.halo.sort_local(particles) if sort else None
+        self.counter = self._sort_rows(particles) if sort else None
         t4 = clock()
         for name, dt in zip(self.timers, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
             self.timers[name] += dt
@@ -134,13 +138,25 @@ class Decomposition:
 
     def resort(self, particles: Particles) -> Particles:
         """Between rebuilds (no particle has moved :meth:`margin` since the last): the
-        local rows sorted by (bucket, gid) at the current positions, ``counter`` and
-        :attr:`bucket` for them; owners, ghost set and tables unchanged (no
-        communication). Changes ``particles`` in place and returns it."""
+        local rows sorted at the current positions, ``counter`` and :attr:`bucket` for
+        them; owners, ghost set and tables unchanged (no communication). Changes
+        ``particles`` in place and returns it. The order is the serial one of
+        :func:`mps_core.neighbours.bucket_order`: by bucket, then x slab, then gid, so
+        the lists of the trimmed scan come out in one order on any number of ranks."""
         t0 = time.perf_counter()
-        self.counter = self.halo.resort(particles, buckets_of(particles.x, self.grid))
+        self.counter = self._sort_rows(particles)
         self.timers["sort"] += time.perf_counter() - t0
         return particles
+
+    def _sort_rows(self, particles: Particles) -> np.ndarray:
+        """Sort every local row by (bucket, :func:`~mps_core.neighbours.order_keys`) where
+        it is now; sets :attr:`outside`, returns the seed's ``counter``."""
+        bucket = np.empty(particles.size, dtype=np.int64)
+        self.outside = int(bucket_of(np.ascontiguousarray(particles.x), self.grid.lo,
+                                     self.grid.side, self.grid.shape, bucket)) \
+            if particles.size else 0
+        key = order_keys(particles.x, particles.gid, self.grid)
+        return self.halo.resort(particles, bucket, key)
 
     def select_rows(self, mask: np.ndarray) -> None:
         """The local rows that refreshes with ``subset=True`` send and receive (collective:

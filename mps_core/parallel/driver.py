@@ -30,13 +30,15 @@ a kernel writes owned rows only and reads ghosts as neighbours; the refreshes ab
 ghosts their owner's values wherever a later phase reads them. The scheme's refreshes go
 through its :meth:`~mps_core.schemes.base.Scheme.refresh` hook (a no-op in a serial run).
 
-Bitwise equality. The local rows are sorted by (bucket, gid) and the bucket-sorted scan lists
-every owned particle's neighbours in (bucket, gid) order, on any number of ranks; every
-kernel is a per-particle gather, dt comes from a maximum, so N ranks give the same bits as
-one. A serial :class:`~mps_core.simulation.Simulation` lists neighbours in the same order
-with ``neighbour_mode = "indirect"`` on particles in gid order (the linked list threads each
-bucket in array order); its 'direct' mode orders each bucket otherwise (history, or x for
-the trimmed scan) and agrees to round-off only.
+Bitwise equality. The local rows are sorted as a serial run sorts its particles
+(:func:`~mps_core.neighbours.bucket_order`: by bucket, then x slab, then gid, a function of
+the positions and gids alone), and the bucket-sorted scan lists every owned particle's
+neighbours in that order, on any number of ranks (trimming a run to the slabs its sphere
+meets keeps the order of what is left); every kernel is a per-particle gather, dt comes
+from a maximum, so N ranks give the same bits as a serial
+:class:`~mps_core.simulation.Simulation` in its default 'direct' mode. Its 'indirect' mode
+(the seed's linked list, no reordering) threads each bucket in array order and agrees to
+round-off only.
 """
 
 from __future__ import annotations
@@ -478,7 +480,8 @@ class ParallelSimulation(StepLoop):
             # rows of the owned particles but the dummies (as Simulation: their walls by a
             # scan); ghost rows stay empty; the same in the 'indirect' branch
             nl = build_direct(pt.x, self.grid, p.list_radius, self.dec.bucket, self.dec.counter,
-                              rows=owned & (pt.kind != DUMMY), reuse=spare)
+                              trim=self.dec.outside == 0, rows=owned & (pt.kind != DUMMY),
+                              reuse=spare)
         else:
             nl = build_indirect(pt.x, self.grid, p.list_radius, self.dec.bucket,
                                 rows=owned & (pt.kind != DUMMY))

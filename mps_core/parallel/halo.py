@@ -440,18 +440,20 @@ class HaloExchanger:
         # the (bucket, gid) sort of resort is the stable sort by bucket
         return self.resort(particles, self._bucket)
 
-    def resort(self, particles: Particles, bucket: np.ndarray) -> np.ndarray:
-        """Sort the local rows, owned and ghosts, by (bucket, gid) for ``bucket``, the
+    def resort(self, particles: Particles, bucket: np.ndarray,
+               key: np.ndarray | None = None) -> np.ndarray:
+        """Sort the local rows, owned and ghosts, by (bucket, ``key``) for ``bucket``, the
         bucket of every local row now (particles move between decompositions: see
-        :meth:`~mps_core.parallel.domain.Decomposition.resort`); the ghost set and the
-        tables stay, following their rows. Returns the seed's ``counter``. The order is
-        the one a fresh exchange and :meth:`sort_local` give: each bucket's rows in gid
-        order."""
+        :meth:`~mps_core.parallel.domain.Decomposition.resort`), and ``key`` an int64
+        order inside a bucket (default the gid: the order a fresh exchange and
+        :meth:`sort_local` give); the ghost set and the tables stay, following their
+        rows. Returns the seed's ``counter``."""
         self._check_rows(particles)
         bucket = np.asarray(bucket, dtype=np.int64)
         if bucket.shape != (particles.size,):
             raise ValueError(f"{bucket.size} buckets for {particles.size} local rows")
-        order, counter = bucket_gid_sort(bucket, particles.gid, self.nbuckets)
+        order, counter = bucket_gid_sort(bucket, particles.gid if key is None else key,
+                                         self.nbuckets)
         if not np.array_equal(order, np.arange(order.size)):
             self.permute(particles, order)
         self._bucket = np.ascontiguousarray(bucket[order])

@@ -1,9 +1,8 @@
 """``mpiexec -n 2 mps-stage case CONFIG --out DIR`` on a tiny 3D dam break (6,740 particles,
 20 steps): the same snapshots, probes and checkpoints as the serial command, written once
 (by rank 0), run.json with the ranks and the decomposition; ``--restart`` moves between 1
-and 2 ranks both ways. The config lists neighbours with ``neighbour_mode: indirect``, so the
-serial run sums in the parallel (bucket, gid) order and the outputs agree to round-off (to
-the bit once the numba cache is warm)."""
+and 2 ranks both ways. Both list neighbours in the serial 'direct' order (by bucket, x slab
+and gid), so the outputs agree to round-off (to the bit once the numba cache is warm)."""
 
 from __future__ import annotations
 
@@ -30,8 +29,7 @@ CONFIG = {
     "name": "tiny3d",
     "case": {"type": "dam_break", "dim": 3, "l0": 0.0125, "a": 0.1, "tank_length": 0.45,
              "breadth": 0.05},
-    "mps": {"scheme": "emps", "c": "auto", "rebuild": "auto", "skin": 0.2, "threads": 1,
-            "neighbour_mode": "indirect"},
+    "mps": {"scheme": "emps", "c": "auto", "rebuild": "auto", "skin": 0.2, "threads": 1},
     "run": {"end_time": END, "output_interval": INTERVAL, "checkpoint_interval": INTERVAL,
             "progress": False},
     "output": {"float32": False},

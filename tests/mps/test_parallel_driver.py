@@ -2,10 +2,11 @@
 on the 3D dam break (6,740 particles): N ranks give the serial run by gid, to round-off
 (to the bit once the numba cache is warm; see ``_close``).
 
-The serial reference is :class:`~mps_core.simulation.Simulation` with
-``neighbour_mode = "indirect"``, which lists neighbours in (bucket, gid) order like the
-parallel driver (its 'direct' mode orders each bucket otherwise and agrees to round-off:
-checked here too, with the tolerance). The 2-rank run (spawned with ``mpiexec -n 2``)
+The serial reference is :class:`~mps_core.simulation.Simulation` in its default 'direct'
+mode, which sorts each bucket by (x slab, gid) as the parallel driver sorts its rows, so
+every neighbour list comes out in the same order (its 'indirect' mode, the seed's linked
+list, keeps the array order and agrees to round-off: checked here too, with the tolerance).
+The 2-rank run (spawned with ``mpiexec -n 2``)
 starts from a skewed partition (two z slabs) that the falling column crosses, migrates
 particles, rebalances above its threshold, gathers snapshots to rank 0 and writes a
 checkpoint; checkpoints move between 1 and 2 ranks both ways. SI-MPS: the distributed
@@ -41,7 +42,7 @@ FIELDS_COMPARED = ("x", "v", "p", "n", "kind", "body", "gid")
 
 
 def serial(variant: str, **kw) -> Simulation:
-    parts, params = case(variant, neighbour_mode="indirect", **kw)
+    parts, params = case(variant, **kw)
     return Simulation(parts, params)
 
 
@@ -123,16 +124,18 @@ def test_one_rank_parallel_driver_equals_simulation_to_round_off(variant):
     assert sim.summary()["counts"] == ref.summary()["counts"]
 
 
-def test_direct_mode_simulation_agrees_with_the_parallel_order_to_round_off(reference):
-    # 'direct' orders each bucket otherwise (history, or x), so sums run in another order
-    parts, params = case("step")
-    direct = Simulation(parts, params)
+def test_indirect_mode_simulation_agrees_with_the_parallel_order_to_round_off(reference):
+    # the linked list threads each bucket in array order (gid order here), not by x slab,
+    # so sums run in another order
+    parts, params = case("step", neighbour_mode="indirect")
+    indirect = Simulation(parts, params)
     for _ in range(STEPS["step"]):
-        direct.step()
-    a, b = by_gid(direct.particles), reference["step"]
+        indirect.step()
+    a, b = by_gid(indirect.particles), reference["step"]
     assert np.max(np.abs(a["x"] - b["x"])) < 1e-12  # m (l0 = 0.0125 m)
     assert np.max(np.abs(a["v"] - b["v"])) < 1e-9  # m/s (|u| ~ 0.4 m/s)
     assert np.max(np.abs(a["p"] - b["p"])) < 1e-6 * np.max(b["p"])
+    assert not all(np.array_equal(a[f], b[f]) for f in ("x", "v", "p"))  # another order
 
 
 # two ranks ---------------------------------------------------------------------------

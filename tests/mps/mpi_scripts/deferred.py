@@ -1,16 +1,16 @@
 """The 2-layer halo between decompositions (Decomposition.resort): after every particle
 has moved by up to the margin, the ghosts of the last decomposition still complete every
-owned particle's neighbourhood, and the resorted local rows give each owned particle its
-serial neighbour sequence; moves of twice the margin break the first claim (the margin
-is not loose)."""
+owned particle's neighbourhood, and the resorted local rows (by bucket, x slab, gid) give
+each owned particle its serial 'direct' neighbour sequence, trimmed scan and all; moves of
+twice the margin break the first claim (the margin is not loose)."""
 
 from __future__ import annotations
 
 import numpy as np
-from _common import all_true, report, run_main, world
-from halo import neighbours_complete, serial_lists
+from _common import all_true, fill, report, run_main, world
+from halo import neighbours_complete
 
-from mps_core.neighbours import BucketGrid, build_direct
+from mps_core.neighbours import BucketGrid, bucket_order, build_direct, grid_keys
 from mps_core.parallel import Decomposition, buckets_of
 from mps_core.particles import Particles
 
@@ -19,6 +19,18 @@ def moves(n: int, dim: int, length: float) -> np.ndarray:
     """A displacement of the given length in a random direction per gid (seeded)."""
     d = np.random.default_rng(11).normal(size=(n, dim))
     return length * d / np.linalg.norm(d, axis=1)[:, None]
+
+
+def serial_lists(x, grid):
+    """gid sequence of each particle's neighbours in a serial 'direct' run: particles sorted
+    by :func:`bucket_order` (bucket, x slab, gid), the trimmed scan."""
+    q = fill(x, np.arange(x.shape[0]))
+    bucket = buckets_of(q.x, grid)
+    order, counter = bucket_order(q.x, bucket, grid, q.gid)
+    q.permute(order)
+    nl = build_direct(q.x, grid, grid.side, bucket[order], counter, trim=True)
+    return {int(q.gid[i]): q.gid[nl.index[nl.start[i]:nl.start[i + 1]]].tolist()
+            for i in range(q.size)}
 
 
 def run_case(comm, rank, size, dim, scale):
@@ -42,11 +54,14 @@ def run_case(comm, rank, size, dim, scale):
            "complete": all_true(comm, neighbours_complete_rows(p, own, moved, radius))}
     if scale < 1.0:
         serial = serial_lists(moved, grid)
-        nl = build_direct(p.x, grid, radius, dec.bucket, dec.counter)
+        nl = build_direct(p.x, grid, radius, dec.bucket, dec.counter,
+                          trim=dec.outside == 0)
         same = all(p.gid[nl.index[nl.start[i]:nl.start[i + 1]]].tolist() ==
                    serial[int(p.gid[i])] for i in np.flatnonzero(own))
+        slab = np.empty(p.size, dtype=np.int32)
+        grid_keys(p.x, grid, slab)
         out["sorted"] = all_true(comm, bool(
-            np.array_equal(np.lexsort((p.gid, dec.bucket)), np.arange(p.size))
+            np.array_equal(np.lexsort((p.gid, slab, dec.bucket)), np.arange(p.size))
             and np.array_equal(dec.bucket, buckets_of(p.x, grid))))
         out["serial_order"] = all_true(comm, same)
     return out
