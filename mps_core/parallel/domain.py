@@ -163,6 +163,13 @@ class Decomposition:
         :meth:`HaloExchanger.select_rows`), until the next rebuild."""
         self.halo.select_rows(mask)
 
+    def request_rows(self, needed: np.ndarray, timers: dict | None = None):
+        """:meth:`HaloExchanger.request_rows` (collective): a one-float refresh of the
+        ghost rows ``needed``, e.g. those a solver's matrix rows read."""
+        values = self.halo.request_rows(needed)
+        values.timers = timers
+        return values
+
     def exchange_fields(self, particles: Particles, names, subset: bool = False) -> None:
         """Refresh the ghost rows of the named arrays (collective); ``subset``: only the
         rows of :meth:`select_rows`."""

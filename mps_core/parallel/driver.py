@@ -271,6 +271,7 @@ class ParallelSimulation(StepLoop):
         check_fixed_dt(params, self.scheme.explicit)
         self.threads = jit.set_threads(params.threads or self._threads_per_rank())
         self.scheme.exchange = self._refresh
+        self.scheme.ghost_values = self._ghost_values
         self._track_build = params.rebuild == "auto" or params.skin > 0.0
         self.method, self.threshold = method, float(threshold)
         if int(halo_layers) != halo_layers or halo_layers < 1:
@@ -397,6 +398,14 @@ class ParallelSimulation(StepLoop):
         names = tuple(names)
         self.dec.exchange_fields(particles, names, subset=MOVING_FIELDS.issuperset(names))
         self.timers["halo"] += _time.perf_counter() - t0
+
+    def _ghost_values(self, needed: np.ndarray):
+        """The scheme's hook for a solver's vector: a one-float refresh of the ghost rows
+        ``needed`` (collective; :meth:`Decomposition.request_rows`), timed as halo."""
+        t0 = _time.perf_counter()
+        values = self.dec.request_rows(needed, self.timers)
+        self.timers["halo"] += _time.perf_counter() - t0
+        return values
 
     def _global_max(self, value: float) -> float:
         return float(allreduce_max(np.array([value]), self.comm)[0])

@@ -27,6 +27,7 @@ one-integer reduction otherwise).
 
 from __future__ import annotations
 
+import time
 import zlib
 from dataclasses import dataclass, replace
 
@@ -48,7 +49,7 @@ from mps_core.parallel.buffers import (
     set_array,
     unpack,
 )
-from mps_core.parallel.comm import any_rank, get_comm
+from mps_core.parallel.comm import SerialComm, any_rank, get_comm
 from mps_core.parallel.migrate import bucket_gid_sort
 from mps_core.parallel.partition import stencil_offsets
 from mps_core.particles import FIELDS, Particles, gather_rows, mark_owned, take_rows
@@ -363,6 +364,30 @@ class HaloExchanger:
         self._subset = (self._send_rows[send_pick], send_counts,
                         self._ghost_rows[ghost_pick], recv_counts)
 
+    def request_rows(self, needed: np.ndarray) -> GhostValues:
+        """A refresh of one float per row for the ghost rows where ``needed`` (a mask of
+        the local rows) is true, however the holder chose them (collective, after
+        :meth:`exchange`): each holder tells the owners which of the ghosts they send it
+        needs (one ``Alltoallv`` of a byte per ghost), so the owners need not know why.
+        For an iterative solver that refreshes one vector on the ghosts its matrix rows
+        read, many times over the same ghost set."""
+        if self._ghost_rows is None:
+            raise RuntimeError("request_rows needs the ghosts: call exchange first")
+        plan = self._require_plan()
+        needed = np.asarray(needed, dtype=bool).reshape(-1)
+        if needed.size != self._bucket.size:
+            raise ValueError(f"mask of {needed.size} rows for {self._bucket.size} local rows")
+        pick = np.ascontiguousarray(needed[self._ghost_rows], dtype=np.uint8)
+        asked = alltoallv_rows(self.comm, pick.reshape(-1, 1), self.recv_counts,
+                               plan.send_counts, 1).reshape(-1).astype(bool)
+        ranks = np.arange(self.size)
+        send_counts = np.bincount(np.repeat(ranks, plan.send_counts)[asked],
+                                  minlength=self.size).astype(np.int64)
+        recv_counts = np.bincount(np.repeat(ranks, self.recv_counts)[pick.astype(bool)],
+                                  minlength=self.size).astype(np.int64)
+        return GhostValues(self.comm, self._send_rows[asked], send_counts,
+                           self._ghost_rows[pick.astype(bool)], recv_counts)
+
     def exchange_fields(self, particles: Particles, names, subset: bool = False) -> None:
         """Refresh the ghost rows of the named arrays in place for the current ghost set
         (collective), e.g. ``("p",)`` or ``("x", "v")``; extras may be named too. With
@@ -477,3 +502,48 @@ class HaloExchanger:
         self._ghost_rows = None
         self._subset = None
         return particles
+
+
+class GhostValues:
+    """One float64 per row from the owners to a fixed set of ghost rows
+    (:meth:`HaloExchanger.request_rows`): ``send_rows`` (owned local rows, grouped by
+    destination rank, ``send_counts``) go to ``ghost_rows`` (local rows, grouped by source,
+    ``recv_counts``), in one ``Alltoallv`` of the caller's buffers with the displacements
+    computed once. The rows are fixed at the request: a reordering of the local rows
+    afterwards needs a new request. ``timers``: a dict whose ``"halo"`` entry collects the
+    seconds of the exchanges."""
+
+    def __init__(self, comm, send_rows: np.ndarray, send_counts: np.ndarray,
+                 ghost_rows: np.ndarray, recv_counts: np.ndarray,
+                 timers: dict | None = None) -> None:
+        self.comm = comm
+        self.timers = timers
+        self.send_rows, self.ghost_rows = send_rows, ghost_rows
+        self._sc = np.ascontiguousarray(send_counts, dtype=np.int64)
+        self._rc = np.ascontiguousarray(recv_counts, dtype=np.int64)
+        self._sd = np.zeros_like(self._sc)
+        self._rd = np.zeros_like(self._rc)
+        np.cumsum(self._sc[:-1], out=self._sd[1:])
+        np.cumsum(self._rc[:-1], out=self._rd[1:])
+        self._type = None if isinstance(comm, SerialComm) else _mpi_double()
+
+    def exchange(self, send: np.ndarray, recv: np.ndarray) -> None:
+        """``send[k]``: the value of ``send_rows[k]``; fills ``recv[k]`` with the value of
+        ``ghost_rows[k]`` (both contiguous float64, collective)."""
+        if send.shape != self.send_rows.shape or recv.shape != self.ghost_rows.shape:
+            raise ValueError(f"buffers of {send.shape} and {recv.shape} for "
+                             f"{self.send_rows.size} and {self.ghost_rows.size} rows")
+        t0 = time.perf_counter()
+        if self._type is None:
+            self.comm.Alltoallv([send, (self._sc, self._sd)], [recv, (self._rc, self._rd)])
+        else:
+            self.comm.Alltoallv([send, (self._sc, self._sd), self._type],
+                                [recv, (self._rc, self._rd), self._type])
+        if self.timers is not None:
+            self.timers["halo"] += time.perf_counter() - t0
+
+
+def _mpi_double():
+    from mpi4py import MPI
+
+    return MPI.DOUBLE

@@ -12,8 +12,9 @@ definite and the solver is the Jacobi-preconditioned conjugate gradient, the rec
     z = D^-1 r;  ρ = r·z;  d = z (first) or z + (ρ / ρ_prev) d
     q = A d;  α = ρ / (d·q);  x += α d;  r -= α q
 
-with the ghost entries of d refreshed from their owners before every product ``A d`` (one
-halo exchange) and every dot product an ``Allreduce`` sum (two per iteration, plus the norm).
+with the ghost entries of d that the owned rows read refreshed from their owners before
+every product ``A d`` (one ``Alltoallv`` of one float per such ghost) and the dot products
+summed by ``Allreduce`` (two per iteration, plus the norm).
 The result equals the serial solve to the solver tolerance; the rounding of the sums
 differs (rank order), so not to the bit.
 """
@@ -23,17 +24,19 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from numba import njit, prange
 
+from mps_core.jit import PARALLEL, SERIAL
 from mps_core.parallel.comm import allreduce_sum, get_comm
 from mps_core.particles import DUMMY
 from mps_core.schemes.simps import SIMPS
 
-_DIRECTION = "ppe_direction"  # transient extra: the CG direction, ghosts refreshed
-
 
 class DistributedSIMPS(SIMPS):
     """SI-MPS (:class:`~mps_core.schemes.simps.SIMPS`) with the distributed CG above; the
-    driver sets :attr:`exchange` (the halo refresh). Needs the symmetric MPS Laplacian."""
+    driver sets :attr:`exchange` (the halo refresh) and :attr:`ghost_values` (a one-float
+    refresh of chosen ghost rows: the driver's ``_ghost_values``). Needs the symmetric MPS
+    Laplacian."""
 
     def __init__(self, params, comm=None) -> None:
         super().__init__(params)
@@ -43,6 +46,7 @@ class DistributedSIMPS(SIMPS):
                 "distributed: the distributed PPE solver is CG, for the symmetric 'mps' "
                 "Laplacian")
         self.comm = get_comm(comm)
+        self.ghost_values = None  # set by the driver
 
     def _sum(self, *values: float) -> np.ndarray:
         return allreduce_sum(np.array(values, dtype=np.float64), self.comm)
@@ -70,49 +74,95 @@ class DistributedSIMPS(SIMPS):
 
     def _cg(self, particles, rows, owned, a, diag, b, x0) -> tuple[np.ndarray, int, bool]:
         """Solve the owned rows of ``a`` (columns: every local unknown) for the owned
-        unknowns; returns (solution, iterations, converged)."""
+        unknowns; returns (solution, iterations, converged).
+
+        The product runs over every local row of ``a`` (a ghost unknown's row is its
+        diagonal alone: its list is empty) on a vector over the local unknowns that holds
+        d at the owned ones, the owners' d at the ghosts the owned rows read (refreshed by
+        :class:`~mps_core.parallel.halo.GhostValues`: one float per such ghost, about half
+        of the two-layer ghosts) and 0 elsewhere; every iteration is the direction, the
+        product, d·q and one fused update of x, r and z with r·r and r·z, and two
+        ``Allreduce`` calls."""
         p = self.params
         mine = np.flatnonzero(owned)
-        ghosts = np.flatnonzero(~owned)
-        a_own = a[mine] if a is not None else None
-        b_own = b[mine]
+        x = x0[mine].copy()
+        b_own = np.ascontiguousarray(b[mine])
         inv_diag = 1.0 / diag[mine] if diag is not None else np.zeros(0)
-        full = np.zeros(rows.size)
-        vec = np.zeros(particles.size)
-        particles.extra[_DIRECTION] = vec
+        # the non-owned unknowns the owned rows read, as local rows: the ghosts to refresh
+        read = np.zeros(rows.size, dtype=bool)
+        if a is not None:
+            mark_columns(a.indptr, a.indices, mine, read)
+        read[mine] = False
+        needed = np.zeros(particles.size, dtype=bool)
+        needed[rows[read]] = True
+        halo = self.ghost_values(needed)
+        unknown_of_row = np.full(particles.size, rows.size, dtype=np.int64)
+        unknown_of_row[rows[mine]] = mine
+        send_at = unknown_of_row[halo.send_rows]  # (rows.size: an entry that stays 0)
+        ghost_at = unknown_of_row
+        ghost_at[rows] = np.arange(rows.size)
+        ghost_at = ghost_at[halo.ghost_rows]
+        full = np.zeros(rows.size + 1)
+        send = np.empty(send_at.size)
+        recv = np.empty(ghost_at.size)
+        d = np.zeros_like(x)
 
-        def product(d_own: np.ndarray) -> np.ndarray:
-            vec[rows[mine]] = d_own
-            self.refresh(particles, (_DIRECTION,))
-            full[mine] = d_own
-            full[ghosts] = particles.extra[_DIRECTION][rows[ghosts]]
-            return a_own @ full if a_own is not None else np.zeros(0)
+        def product() -> np.ndarray:
+            """A d over the owned rows (the ghosts of d refreshed first)."""
+            full[mine] = d
+            np.take(full, send_at, out=send)
+            halo.exchange(send, recv)
+            full[ghost_at] = recv
+            return (a @ full[:-1])[mine]
 
-        try:
-            x = x0[mine].copy()
-            bnorm = float(np.sqrt(self._sum(float(b_own @ b_own))[0]))
-            if bnorm == 0.0:
-                return b_own.copy(), 0, True
-            atol = p.solver_rtol * bnorm
-            r = b_own - product(x) if self._sum(float(np.abs(x).sum()))[0] else b_own.copy()
-            d = np.zeros_like(x)
-            rho_prev = 0.0
-            for iteration in range(p.solver_maxiter):
-                z = inv_diag * r
-                rr, rho = self._sum(float(r @ r), float(r @ z))
-                if np.sqrt(rr) < atol:
-                    return x, iteration, True
-                if iteration:
-                    d *= rho / rho_prev
-                    d += z
-                else:
-                    d[:] = z
-                q = product(d)
-                alpha = rho / self._sum(float(d @ q))[0]
-                x += alpha * d
-                r -= alpha * q
-                rho_prev = rho
-            rr = self._sum(float(r @ r))[0]
-            return x, p.solver_maxiter, bool(np.sqrt(rr) < atol)
-        finally:
-            particles.extra.pop(_DIRECTION, None)
+        bnorm = float(np.sqrt(self._sum(float(b_own @ b_own))[0]))
+        if bnorm == 0.0:
+            return b_own.copy(), 0, True
+        atol = p.solver_rtol * bnorm
+        r = b_own.copy()
+        if self._sum(float(np.abs(x).sum()))[0]:
+            d[:] = x
+            r -= product()
+        z = inv_diag * r
+        rr, rho = self._sum(float(r @ r), float(r @ z))
+        rho_prev = 0.0
+        for iteration in range(p.solver_maxiter):
+            if np.sqrt(rr) < atol:
+                return x, iteration, True
+            direction(d, z, rho / rho_prev if iteration else 0.0)
+            q = product()
+            alpha = rho / self._sum(float(d @ q))[0]
+            rho_prev = rho
+            rr, rho = self._sum(*cg_update(x, r, z, d, q, inv_diag, alpha))
+        return x, p.solver_maxiter, bool(np.sqrt(rr) < atol)
+
+
+@njit(**SERIAL)
+def mark_columns(indptr, cols, rows, out):
+    """out[c] = True for every column c of the CSR rows ``rows``."""
+    for k in range(rows.size):
+        for e in range(indptr[rows[k]], indptr[rows[k] + 1]):
+            out[cols[e]] = True
+
+
+@njit(**PARALLEL)
+def direction(d, z, beta):
+    """d = z + beta d (the CG direction; beta = 0 on the first iteration)."""
+    for k in prange(d.size):
+        d[k] = z[k] + beta * d[k]
+
+
+@njit(**PARALLEL)
+def cg_update(x, r, z, d, q, inv_diag, alpha):
+    """x += alpha d, r -= alpha q, z = D^-1 r; returns (r·r, r·z) for the next iteration."""
+    rr = 0.0
+    rz = 0.0
+    for k in prange(x.size):
+        x[k] += alpha * d[k]
+        rk = r[k] - alpha * q[k]
+        r[k] = rk
+        zk = inv_diag[k] * rk
+        z[k] = zk
+        rr += rk * rk
+        rz += rk * zk
+    return rr, rz

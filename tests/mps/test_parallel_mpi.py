@@ -105,6 +105,11 @@ def test_subset_refresh_sends_only_the_rows_chosen_alike_by_owner_and_holder(npr
 
 
 @pytest.mark.parametrize("nprocs", RANKS)
+def test_ghost_rows_requested_by_their_holder_get_their_owners_values(nprocs):
+    check(run_mpi("halo", nprocs), "requested_rows_get_their_owners_values")
+
+
+@pytest.mark.parametrize("nprocs", RANKS)
 def test_halo_tables_rebuild_only_when_owner_or_occupancy_changes(nprocs):
     result = run_mpi("halo", nprocs)
     check(result, "no_rebuild_without_change")

@@ -113,6 +113,20 @@ def sorted_layout(comm, ex, p, x, grid, serial):
         except ValueError:
             pass
     out["subset_refresh_sends_the_chosen_rows"] = all_true(comm, ok)
+    # rows requested by the holder alone (its ghosts with gid % 3 == 1, a choice the owners
+    # cannot make themselves): each requested ghost gets its owner's value, in the order
+    # of the returned ghost rows, and the owners send nothing else
+    ghost_rows = np.flatnonzero(~owned)
+    wanted = np.zeros(p.size, dtype=bool)
+    wanted[ghost_rows[g[ghost_rows] % 3 == 1]] = True
+    values = ex.request_rows(wanted)
+    recv = np.full(values.ghost_rows.size, -1.0)
+    values.exchange(np.ascontiguousarray(7.0 * g[values.send_rows], dtype=float), recv)
+    ok = (np.array_equal(np.sort(values.ghost_rows), np.flatnonzero(wanted))
+          and np.array_equal(recv, 7.0 * g[values.ghost_rows])
+          and bool(np.all(owned[values.send_rows]))
+          and comm.allreduce(values.send_rows.size) == comm.allreduce(values.ghost_rows.size))
+    out["requested_rows_get_their_owners_values"] = all_true(comm, ok)
     p.p[owned] = 5.0 * g[owned]
     ex.exchange_fields(p, ("p",))
     ok = np.array_equal(p.p, 5.0 * g)
