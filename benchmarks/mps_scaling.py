@@ -219,10 +219,18 @@ def _paired(num: list[dict], den: list[dict], scale: float = 1.0) -> float:
     return float(ratios[len(ratios) // 2])
 
 
+def _fastest(num: list[dict], den: list[dict], scale: float = 1.0) -> float:
+    """scale x (fastest num run / fastest den run): on a shared machine the noise only adds
+    time, so the fastest run is the most repeatable estimate of each."""
+    return float(scale * min(a["s_per_step"] for a in num)
+                 / min(b["s_per_step"] for b in den))
+
+
 def _series(args: argparse.Namespace, scheme: str) -> dict:
     """Serial baseline, ceiling, strong and weak series of one scheme: each run the median
-    of ``--repeats``, the runs interleaved (:func:`_rounds`); efficiencies from the medians
-    and, as ``efficiency_paired``, the median of the per-round ratios."""
+    of ``--repeats``, the runs interleaved (:func:`_rounds`); efficiencies from the medians,
+    as ``efficiency_paired`` the median of the per-round ratios and as
+    ``efficiency_fastest`` from the fastest runs."""
     cells = args.breadth_cells
     specs = {"serial": (1, cells, True, scheme)}
     for r in args.ranks:
@@ -238,7 +246,8 @@ def _series(args: argparse.Namespace, scheme: str) -> dict:
         if r > 1:
             run = _median(runs[f"ceiling{r}"])
             run.update(ranks=r, efficiency=serial["s_per_step"] / run["s_per_step"],
-                       efficiency_paired=_paired(runs["serial"], runs[f"ceiling{r}"]))
+                       efficiency_paired=_paired(runs["serial"], runs[f"ceiling{r}"]),
+                       efficiency_fastest=_fastest(runs["serial"], runs[f"ceiling{r}"]))
             ceiling.append(run)
             print(f"{scheme} ceiling {r} independent serial runs: {run['s_per_step'] * 1e3:.1f}"
                   f" ms/step, efficiency {run['efficiency']:.2f}", file=sys.stderr)
@@ -246,11 +255,13 @@ def _series(args: argparse.Namespace, scheme: str) -> dict:
         run = _median(runs[f"strong{r}"])
         run.update(ranks=r, speedup_vs_serial=serial["s_per_step"] / run["s_per_step"],
                    efficiency=serial["s_per_step"] / run["s_per_step"] / r,
-                   efficiency_paired=_paired(runs["serial"], runs[f"strong{r}"], 1.0 / r))
+                   efficiency_paired=_paired(runs["serial"], runs[f"strong{r}"], 1.0 / r),
+                   efficiency_fastest=_fastest(runs["serial"], runs[f"strong{r}"], 1.0 / r))
         strong.append(run)
         print(f"{scheme} strong {r} ranks: {run['s_per_step'] * 1e3:.1f} ms/step, speedup "
               f"{run['speedup_vs_serial']:.2f}, efficiency {run['efficiency']:.2f} "
-              f"(paired {run['efficiency_paired']:.2f}), communication "
+              f"(paired {run['efficiency_paired']:.2f}, fastest "
+              f"{run['efficiency_fastest']:.2f}), communication "
               f"{run['share']['communication']:.1%}, compute imbalance "
               f"{run['compute_imbalance']:.1%}", file=sys.stderr)
     for r in args.ranks:
@@ -264,11 +275,14 @@ def _series(args: argparse.Namespace, scheme: str) -> dict:
                    work_ratio=wide["s_per_step"] / serial["s_per_step"],
                    efficiency=wide["s_per_step"] / (r * run["s_per_step"]),
                    efficiency_paired=1.0 if r == 1 else
-                   _paired(wide_runs, runs[f"weak{r}"], 1.0 / r))
+                   _paired(wide_runs, runs[f"weak{r}"], 1.0 / r),
+                   efficiency_fastest=1.0 if r == 1 else
+                   _fastest(wide_runs, runs[f"weak{r}"], 1.0 / r))
         weak.append(run)
         print(f"{scheme} weak {r} ranks: {run['particles']} particles, "
               f"{run['s_per_step'] * 1e3:.1f} ms/step (serial {wide['s_per_step'] * 1e3:.1f}),"
-              f" efficiency {run['efficiency']:.2f} (paired {run['efficiency_paired']:.2f})",
+              f" efficiency {run['efficiency']:.2f} (paired {run['efficiency_paired']:.2f}, "
+              f"fastest {run['efficiency_fastest']:.2f})",
               file=sys.stderr)
     return {"serial": serial, "ceiling": ceiling, "strong": strong, "weak": weak}
 
