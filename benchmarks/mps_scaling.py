@@ -117,7 +117,8 @@ def worker(args: argparse.Namespace) -> None:
                                           - 1.0) if sum(computes) else 0.0}
         if not args.serial:
             par = summary["parallel"]
-            comm_s = timers["halo"] + par["decomposition_s"]["ghosts"]
+            comm_s = timers["halo"] + par["decomposition_s"]["ghosts"] + \
+                timers.get("collectives", 0.0)
             out.update(
                 ghosts_per_rank=par["ghosts"], owned_per_rank=par["owned"],
                 model_imbalance=par["imbalance"],
@@ -125,6 +126,7 @@ def worker(args: argparse.Namespace) -> None:
                 decomposition_parts_s=par["decomposition_s"],
                 share={"communication": comm_s / wall,
                        "halo_refresh": timers["halo"] / wall,
+                       "collectives": timers.get("collectives", 0.0) / wall,
                        "decomposition": timers["decomposition"] / wall,
                        "tables": par["decomposition_s"]["tables"] / wall,
                        "balance_and_migration": par["decomposition_s"]["balance"] / wall,

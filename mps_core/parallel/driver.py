@@ -72,9 +72,11 @@ from mps_core.timestep import check_fixed_dt
 
 #: phases of the parallel step: those of Simulation, plus the halo refreshes between
 #: rebuilds and the decomposition (migration, balancing, halo tables, full ghost exchange)
-PARALLEL_PHASES = (*PHASES, "halo", "decomposition")
-#: the phases that are kernel work on this rank's particles (waits are in halo, other and
-#: decomposition): what PairLoad.calibrate measures
+PARALLEL_PHASES = (*PHASES, "halo", "decomposition", "collectives")
+#: the phases that are kernel work on this rank's particles (waits are in halo, other,
+#: decomposition and collectives: the reductions that fall inside a kernel phase's window,
+#: the rebuild test, the dummies' wall agreement and the CG's dot products, each with its
+#: wait for the slowest rank): what PairLoad.calibrate measures
 KERNEL_PHASES = ("viscosity", "collision", "pressure", "pressure_gradient", "neighbour")
 #: bucket layers of the halo: one holds every particle within the list radius of an owned
 #: one at the decomposition; the second lets the same ghosts serve until a particle has
@@ -272,6 +274,7 @@ class ParallelSimulation(StepLoop):
         self.threads = jit.set_threads(params.threads or self._threads_per_rank())
         self.scheme.exchange = self._refresh
         self.scheme.ghost_values = self._ghost_values
+        self.scheme.reduce_sum = self._allreduce_sum
         self._track_build = params.rebuild == "auto" or params.skin > 0.0
         self.method, self.threshold = method, float(threshold)
         if int(halo_layers) != halo_layers or halo_layers < 1:
@@ -411,7 +414,14 @@ class ParallelSimulation(StepLoop):
         return float(allreduce_max(np.array([value]), self.comm)[0])
 
     def _nested_s(self) -> float:
-        return self.timers["halo"] + self.timers["decomposition"]
+        return self.timers["halo"] + self.timers["decomposition"] + self.timers["collectives"]
+
+    def _allreduce_sum(self, values: np.ndarray) -> np.ndarray:
+        """The scheme's hook for the sums of its solver (collective), timed as collectives."""
+        t0 = _time.perf_counter()
+        out = allreduce_sum(values, self.comm)
+        self.timers["collectives"] += _time.perf_counter() - t0
+        return out
 
     def _add_collisions(self, hits: int) -> None:
         self._collisions_local += hits  # summed over the ranks by the next check
@@ -497,8 +507,10 @@ class ParallelSimulation(StepLoop):
         walls, ghosts_covered, unset = self._dummy_walls(pt)
         # (any rank's ghosts decomposed before their owner chose walls, any rank lacking
         # the wall of a ghost dummy): one reduction
+        t_red = _time.perf_counter()
         unset, uncovered = allreduce_max(np.array([unset, not ghosts_covered], dtype=np.int64),
                                          self.comm)
+        self.timers["collectives"] += _time.perf_counter() - t_red
         if unset:
             self.dec.exchange_fields(pt, ("wall_gid",))
             walls, ghosts_covered, _ = self._dummy_walls(pt)
@@ -599,6 +611,13 @@ class ParallelSimulation(StepLoop):
         """Collective: whether the list must be rebuilt (:meth:`_need_rebuild`) and the
         largest ``hits`` over the ranks (did any rank's collisions move a particle?), in
         one Allreduce."""
+        t0 = _time.perf_counter()
+        try:
+            return self._rebuild_decision(hits)
+        finally:
+            self.timers["collectives"] += _time.perf_counter() - t0
+
+    def _rebuild_decision(self, hits: float) -> tuple[bool, float]:
         p = self.params
         forced = False
         if self._balance_check:

@@ -47,9 +47,13 @@ class DistributedSIMPS(SIMPS):
                 "Laplacian")
         self.comm = get_comm(comm)
         self.ghost_values = None  # set by the driver
+        self.reduce_sum = None  # the driver's timed Allreduce sum (else allreduce_sum)
 
     def _sum(self, *values: float) -> np.ndarray:
-        return allreduce_sum(np.array(values, dtype=np.float64), self.comm)
+        values = np.array(values, dtype=np.float64)
+        if self.reduce_sum is not None:
+            return self.reduce_sum(values)
+        return allreduce_sum(values, self.comm)
 
     def pressure(self, particles, st, dt):
         p = self.params

@@ -293,3 +293,14 @@ def test_pair_load_scale_follows_the_measured_seconds_per_model_unit():
     model.load = np.full(10, 100)
     model.calibrate(0.3)
     assert model.scale == 1.0 and model.calibrations == 0
+
+
+def test_a_slow_ranks_delay_is_booked_as_collectives_not_as_the_waiting_ranks_kernels():
+    ranks = run_mpi("waits", 2)["ranks"]
+    waiting, slow = ranks
+    assert waiting["collision"]  # the slowed pass is the collision phase's
+    # rank 0 waits out rank 1's sleep at the reductions inside its kernel phases' windows
+    assert waiting["collectives_s"] >= 0.8 * waiting["delay_s"]
+    # its kernel phases hold its own work only (a few ms per step of 6,740 particles)
+    assert waiting["kernel_s"] < slow["kernel_s"] - 0.8 * slow["delay_s"] + 0.05
+    assert slow["kernel_s"] >= slow["delay_s"]  # the sleep is in rank 1's kernel phases
