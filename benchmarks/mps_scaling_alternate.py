@@ -1,0 +1,158 @@
+"""Strong-scaling efficiency of the distributed MPS driver measured by alternation (issue
+"Distributed-memory MPS"; DESIGN.md section 7: measured, never a timed test).
+
+On a shared VM whose speed drifts by tens of percent within a minute, a serial run and a
+2-rank run made a minute apart compare the machine's moods as much as the code. Here one
+``mpiexec -n R`` holds both: the serial :class:`~mps_core.simulation.Simulation` on rank 0
+and the :class:`~mps_core.parallel.driver.ParallelSimulation` on all ranks, built from the
+same case (``mps_scaling._case``), and the script alternates blocks of ``--block`` steps:
+the serial run on rank 0 (the other ranks sleep in a polled ``Ibarrier``, leaving their
+cores idle, as in a serial run), then the distributed run on all ranks. Both runs step
+through the same states (the driver equals the serial run to the bit), so block k of
+either does the same work. Reported: efficiency = sum of serial block times / (R x sum of
+distributed block times), and the median and spread of the per-block ratios.
+
+    mpiexec -n 2 python benchmarks/mps_scaling_alternate.py --blocks 20 --block 5
+    (or without mpiexec: the script launches itself with the mpich wheel's mpiexec)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_OUT = ROOT / "benchmarks" / "results" / "mps_scaling_alternate.json"
+
+
+def _idle_until_all(comm) -> None:
+    """Enter a barrier and sleep-poll it (no busy wait) until every rank has entered."""
+    req = comm.Ibarrier()
+    while not req.Test():
+        time.sleep(2e-4)
+
+
+def worker(args: argparse.Namespace) -> dict | None:
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from mps_scaling import _case
+
+    from mps_core.parallel.comm import get_comm
+    from mps_core.parallel.driver import ParallelSimulation
+    from mps_core.simulation import Simulation
+
+    comm = get_comm()
+    rank, size = comm.Get_rank(), comm.Get_size()
+    parts, params = _case(args.resolution, args.breadth_cells, args.threads, args.scheme,
+                          args.rebuild)
+    n = parts.size
+    serial = None
+    if rank == 0:
+        serial = Simulation(*_case(args.resolution, args.breadth_cells, args.threads,
+                                   args.scheme, args.rebuild))
+    par = ParallelSimulation(parts, params, comm=comm)
+
+    def serial_block(steps: int) -> float:
+        t = 0.0
+        if rank == 0:
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                serial.step()
+            t = time.perf_counter() - t0
+        _idle_until_all(comm)
+        return t
+
+    def parallel_block(steps: int) -> float:
+        comm.Barrier()
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            par.step()
+        comm.Barrier()
+        return time.perf_counter() - t0
+
+    serial_block(args.warmup)
+    parallel_block(args.warmup)
+    ts, tp = [], []
+    for _ in range(args.blocks):
+        ts.append(serial_block(args.block))
+        tp.append(parallel_block(args.block))
+    summary = par.summary()  # collective
+    if rank:
+        return None
+    ts, tp = np.array(ts), np.array(tp)
+    ratio = ts / (size * tp)
+    return {"particles": n, "ranks": size, "scheme": args.scheme, "rebuild": args.rebuild,
+            "warmup": args.warmup, "blocks": args.blocks, "block_steps": args.block,
+            "serial_s_per_step": float(ts.sum() / (args.blocks * args.block)),
+            "parallel_s_per_step": float(tp.sum() / (args.blocks * args.block)),
+            "efficiency": float(ts.sum() / (size * tp.sum())),
+            "efficiency_block_median": float(np.median(ratio)),
+            "efficiency_block_quartiles": [float(np.percentile(ratio, 25)),
+                                           float(np.percentile(ratio, 75))],
+            "serial_block_s": ts.tolist(), "parallel_block_s": tp.tolist(),
+            "same_time": bool(serial.time == par.time),
+            "parallel": summary["parallel"]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--ranks", type=int, default=2)
+    p.add_argument("--resolution", type=int, default=24, help="a / l0 (24: 65k particles)")
+    p.add_argument("--breadth-cells", type=int, default=16)
+    p.add_argument("--threads", type=int, default=1, help="numba threads per rank")
+    p.add_argument("--scheme", default="emps", choices=["emps", "simps"])
+    p.add_argument("--rebuild", default="step", choices=["step", "auto"])
+    p.add_argument("--warmup", type=int, default=5)
+    p.add_argument("--blocks", type=int, default=20)
+    p.add_argument("--block", type=int, default=5, help="steps per block")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.worker:
+        result = worker(args)
+        if result is not None:
+            sys.stdout.write("RESULT " + json.dumps(result) + "\n")
+        return 0
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    cmd = [str(mpiexec), "-n", str(args.ranks), sys.executable, str(Path(__file__).resolve()),
+           "--worker", *(argv if argv is not None else sys.argv[1:])]
+    env = dict(os.environ, NUMBA_NUM_THREADS=str(args.threads),
+               OMP_NUM_THREADS=str(args.threads),
+               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    started = datetime.now(UTC).isoformat(timespec="seconds")
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, check=False)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    if proc.returncode or len(lines) != 1:
+        print(f"mps_scaling_alternate: {' '.join(cmd)} failed ({proc.returncode}):\n"
+              f"{proc.stdout}\n{proc.stderr}", file=sys.stderr)
+        return 1
+    result = json.loads(lines[0][len("RESULT "):])
+    result.update(started=started, threads_per_rank=args.threads,
+                  load_average_1min_after=os.getloadavg()[0],
+                  machine={"node": platform.node(), "cpus": os.cpu_count(),
+                           "python": platform.python_version()},
+                  command=" ".join(["python", "benchmarks/mps_scaling_alternate.py",
+                                    *(argv if argv is not None else sys.argv[1:])]))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result, indent=2) + "\n")
+    tmp.replace(args.out)
+    q = result["efficiency_block_quartiles"]
+    print(f"mps_scaling_alternate: {result['scheme']} {result['rebuild']}, {args.ranks} ranks: "
+          f"serial {result['serial_s_per_step'] * 1e3:.1f} ms/step, distributed "
+          f"{result['parallel_s_per_step'] * 1e3:.1f} ms/step, efficiency "
+          f"{result['efficiency']:.3f} (blocks: median {result['efficiency_block_median']:.3f},"
+          f" quartiles {q[0]:.3f}-{q[1]:.3f}) -> {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
