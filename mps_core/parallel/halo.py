@@ -344,19 +344,11 @@ class HaloExchanger:
         the exchange carried (e.g. the kind: the particles that move), so that the owner
         of a ghost selects it alike; the subset's counts are checked against the owners'
         (one ``Alltoall``). A later exchange, drop or update clears the subset."""
-        if self._ghost_rows is None:
-            raise RuntimeError("select_rows needs the ghosts: call exchange first")
-        plan = self._require_plan()
-        mask = np.asarray(mask, dtype=bool).reshape(-1)
-        if mask.size != self._bucket.size:
-            raise ValueError(f"mask of {mask.size} rows for {self._bucket.size} local rows")
-        ranks = np.arange(self.size)
+        plan, mask = self._row_mask(mask, "select_rows")
         send_pick = mask[self._send_rows]
-        send_counts = np.bincount(np.repeat(ranks, plan.send_counts)[send_pick],
-                                  minlength=self.size).astype(np.int64)
+        send_counts = self._picked_counts(plan.send_counts, send_pick)
         ghost_pick = mask[self._ghost_rows]
-        recv_counts = np.bincount(np.repeat(ranks, self.recv_counts)[ghost_pick],
-                                  minlength=self.size).astype(np.int64)
+        recv_counts = self._picked_counts(self.recv_counts, ghost_pick)
         mismatch = not np.array_equal(alltoall_counts(self.comm, send_counts), recv_counts)
         if any_rank(mismatch, self.comm):
             raise ValueError("the refresh subset differs between a ghost's owner and its "
@@ -371,22 +363,28 @@ class HaloExchanger:
         needs (one ``Alltoallv`` of a byte per ghost), so the owners need not know why.
         For an iterative solver that refreshes one vector on the ghosts its matrix rows
         read, many times over the same ghost set."""
+        plan, needed = self._row_mask(needed, "request_rows")
+        pick = needed[self._ghost_rows]
+        asked = alltoallv_rows(self.comm, pick.astype(np.uint8).reshape(-1, 1),
+                               self.recv_counts, plan.send_counts, 1).reshape(-1).astype(bool)
+        return GhostValues(self.comm, self._send_rows[asked],
+                           self._picked_counts(plan.send_counts, asked),
+                           self._ghost_rows[pick], self._picked_counts(self.recv_counts, pick))
+
+    def _row_mask(self, mask: np.ndarray, caller: str) -> tuple[HaloPlan, np.ndarray]:
+        """(the plan, ``mask`` as a boolean array over the local rows), after the checks."""
         if self._ghost_rows is None:
-            raise RuntimeError("request_rows needs the ghosts: call exchange first")
+            raise RuntimeError(f"{caller} needs the ghosts: call exchange first")
         plan = self._require_plan()
-        needed = np.asarray(needed, dtype=bool).reshape(-1)
-        if needed.size != self._bucket.size:
-            raise ValueError(f"mask of {needed.size} rows for {self._bucket.size} local rows")
-        pick = np.ascontiguousarray(needed[self._ghost_rows], dtype=np.uint8)
-        asked = alltoallv_rows(self.comm, pick.reshape(-1, 1), self.recv_counts,
-                               plan.send_counts, 1).reshape(-1).astype(bool)
-        ranks = np.arange(self.size)
-        send_counts = np.bincount(np.repeat(ranks, plan.send_counts)[asked],
-                                  minlength=self.size).astype(np.int64)
-        recv_counts = np.bincount(np.repeat(ranks, self.recv_counts)[pick.astype(bool)],
-                                  minlength=self.size).astype(np.int64)
-        return GhostValues(self.comm, self._send_rows[asked], send_counts,
-                           self._ghost_rows[pick.astype(bool)], recv_counts)
+        mask = np.asarray(mask, dtype=bool).reshape(-1)
+        if mask.size != self._bucket.size:
+            raise ValueError(f"mask of {mask.size} rows for {self._bucket.size} local rows")
+        return plan, mask
+
+    def _picked_counts(self, counts: np.ndarray, pick: np.ndarray) -> np.ndarray:
+        """Rows picked per rank, for rows grouped by rank ``counts[r]`` at a time."""
+        ranks = np.repeat(np.arange(self.size), counts)
+        return np.bincount(ranks[pick], minlength=self.size).astype(np.int64)
 
     def exchange_fields(self, particles: Particles, names, subset: bool = False) -> None:
         """Refresh the ghost rows of the named arrays in place for the current ghost set
