@@ -100,24 +100,25 @@ class DistributedSIMPS(SIMPS):
         needed = np.zeros(particles.size, dtype=bool)
         needed[rows[read]] = True
         halo = self.ghost_values(needed)
-        unknown_of_row = np.full(particles.size, rows.size, dtype=np.int64)
-        unknown_of_row[rows[mine]] = mine
-        send_at = unknown_of_row[halo.send_rows]  # (rows.size: an entry that stays 0)
-        ghost_at = unknown_of_row
-        ghost_at[rows] = np.arange(rows.size)
-        ghost_at = ghost_at[halo.ghost_rows]
+        # the entry of ``full`` of every local row: its unknown, or rows.size (stays 0)
+        entry = np.full(particles.size, rows.size, dtype=np.int64)
+        entry[rows] = np.arange(rows.size)
+        ghost_at = entry[halo.ghost_rows]
+        entry[rows[~owned]] = rows.size  # only the owned unknowns' d is sent
+        send_at = entry[halo.send_rows]
         full = np.zeros(rows.size + 1)
         send = np.empty(send_at.size)
         recv = np.empty(ghost_at.size)
         d = np.zeros_like(x)
 
         def product() -> np.ndarray:
-            """A d over the owned rows (the ghosts of d refreshed first)."""
+            """A d over the owned rows (the ghosts of d refreshed first; a rank without
+            unknowns still takes part in the exchange)."""
             full[mine] = d
             np.take(full, send_at, out=send)
             halo.exchange(send, recv)
             full[ghost_at] = recv
-            return (a @ full[:-1])[mine]
+            return (a @ full[:-1])[mine] if a is not None else np.zeros(0)
 
         bnorm = float(np.sqrt(self._sum(float(b_own @ b_own))[0]))
         if bnorm == 0.0:

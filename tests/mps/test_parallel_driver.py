@@ -304,3 +304,26 @@ def test_a_slow_ranks_delay_is_booked_as_collectives_not_as_the_waiting_ranks_ke
     # its kernel phases hold its own work only (a few ms per step of 6,740 particles)
     assert waiting["kernel_s"] < slow["kernel_s"] - 0.8 * slow["delay_s"] + 0.05
     assert slow["kernel_s"] >= slow["delay_s"]  # the sleep is in rank 1's kernel phases
+
+
+def test_a_rank_without_unknowns_takes_part_in_the_other_ranks_pcg():
+    # this rank holds no unknown; the other's sums (b·b, r·r, r·z, d·q) keep the solve going
+    from mps_core.parallel.halo import GhostValues
+    from mps_core.parallel.ppe import DistributedSIMPS
+
+    _, params = case("simps", solver_maxiter=3)
+    comm = _TwoRankSums(1.0)  # every sum of the other rank: 1
+    scheme = DistributedSIMPS(params, comm)
+    none = np.zeros(0, dtype=np.int64)
+    calls = []
+
+    def ghost_values(needed):
+        calls.append(int(needed.sum()))
+        return GhostValues(comm, none, np.zeros(1, np.int64), none, np.zeros(1, np.int64))
+
+    scheme.ghost_values = ghost_values
+    parts = Particles.from_positions(np.zeros((4, 3)))
+    rows, empty = np.zeros(0, dtype=np.int64), np.zeros(0)
+    sol, iterations, converged = scheme._cg(parts, rows, np.zeros(0, bool), None, None,
+                                            empty, empty)
+    assert sol.size == 0 and iterations == 3 and not converged and calls == [0]
