@@ -21,7 +21,7 @@ Both schemes (``--schemes emps simps``): E-MPS, and SI-MPS with the distributed 
 Reported per run: seconds per step (the slowest rank), particle-steps per second, the
 compute imbalance (max/mean - 1 over the ranks of the seconds in the kernels: viscosity,
 collision, pressure, gradient and list build, halo refreshes excluded; the waits of the
-others show in ``halo``, ``other`` and ``decomposition``) and the load model's, the
+others show in ``halo``, ``other``, ``decomposition`` and ``collectives``) and the load model's, the
 phases (largest over the ranks; ``halo``: ghost refreshes between rebuilds,
 ``decomposition``: migration, balancing, halo tables, ghost exchange, with its parts), the
 shares of communication and decomposition in the step, ghosts per rank, rebalances and
