@@ -12,6 +12,16 @@ through the same states (the driver equals the serial run to the bit), so block 
 either does the same work. Reported: efficiency = sum of serial block times / (R x sum of
 distributed block times), and the median and spread of the per-block ratios.
 
+``--ceiling`` adds a third block type: every rank steps its own serial copy of the case at
+once, as R independent jobs would. The block lasts as long as its slowest copy, so
+``concurrency`` = sum of serial block times / sum of those slowest times is what this
+machine gives R independent runs against one alone (where the ranks' speeds vary on
+their own, a run that waits for its slowest rank at every exchange does no better; each
+copy is the whole case, twice a 2-rank share's memory), and
+``efficiency_vs_concurrent_serial`` = sum of slowest-copy times / (R x sum of distributed
+block times) is the distributed run's own share of the loss. The per-rank phase timers of
+every run (warm-up included) come with the result.
+
     mpiexec -n 2 python benchmarks/mps_scaling_alternate.py --blocks 20 --block 5
     (or without mpiexec: the script launches itself with the mpich wheel's mpiexec)
 """
@@ -59,6 +69,10 @@ def worker(args: argparse.Namespace) -> dict | None:
         serial = Simulation(*_case(args.resolution, args.breadth_cells, args.threads,
                                    args.scheme, args.rebuild))
     par = ParallelSimulation(parts, params, comm=comm)
+    twin = None
+    if args.ceiling:  # every rank's own serial copy, for the blocks of independent runs
+        twin = Simulation(*_case(args.resolution, args.breadth_cells, args.threads,
+                                 args.scheme, args.rebuild))
 
     def serial_block(steps: int) -> float:
         t = 0.0
@@ -67,6 +81,15 @@ def worker(args: argparse.Namespace) -> dict | None:
             for _ in range(steps):
                 serial.step()
             t = time.perf_counter() - t0
+        _idle_until_all(comm)
+        return t
+
+    def ceiling_block(steps: int) -> float:
+        comm.Barrier()
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            twin.step()
+        t = time.perf_counter() - t0
         _idle_until_all(comm)
         return t
 
@@ -80,15 +103,31 @@ def worker(args: argparse.Namespace) -> dict | None:
 
     serial_block(args.warmup)
     parallel_block(args.warmup)
-    ts, tp = [], []
+    if twin is not None:
+        ceiling_block(args.warmup)
+    ts, tp, tc = [], [], []
     for _ in range(args.blocks):
         ts.append(serial_block(args.block))
         tp.append(parallel_block(args.block))
+        if twin is not None:
+            tc.append(comm.gather(ceiling_block(args.block), root=0))
     summary = par.summary()  # collective
+    par_timers = comm.gather(dict(par.timers), root=0)
+    twin_timers = comm.gather(dict(twin.timers) if twin is not None else None, root=0)
     if rank:
         return None
     ts, tp = np.array(ts), np.array(tp)
     ratio = ts / (size * tp)
+    ceiling = {}
+    if twin is not None:
+        tc = np.array(tc)  # blocks x ranks: each rank's own serial copy, all at once
+        slowest = tc.max(axis=1)
+        ceiling = {"ceiling_block_s": tc.tolist(),
+                   "ceiling_s_per_step": float(slowest.sum() / (args.blocks * args.block)),
+                   "concurrency": float(ts.sum() / slowest.sum()),
+                   "efficiency_vs_concurrent_serial": float(slowest.sum() / (size * tp.sum())),
+                   "same_time_twin": bool(twin.time == par.time),
+                   "ceiling_timers_s_per_rank": twin_timers}
     return {"particles": n, "ranks": size, "scheme": args.scheme, "rebuild": args.rebuild,
             "warmup": args.warmup, "blocks": args.blocks, "block_steps": args.block,
             "serial_s_per_step": float(ts.sum() / (args.blocks * args.block)),
@@ -99,7 +138,8 @@ def worker(args: argparse.Namespace) -> dict | None:
                                            float(np.percentile(ratio, 75))],
             "serial_block_s": ts.tolist(), "parallel_block_s": tp.tolist(),
             "same_time": bool(serial.time == par.time),
-            "parallel": summary["parallel"]}
+            "parallel": summary["parallel"], "serial_timers_s": dict(serial.timers),
+            "parallel_timers_s_per_rank": par_timers, **ceiling}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -113,6 +153,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=int, default=5)
     p.add_argument("--blocks", type=int, default=20)
     p.add_argument("--block", type=int, default=5, help="steps per block")
+    p.add_argument("--ceiling", action="store_true",
+                   help="also alternate blocks in which every rank steps its own serial copy "
+                        "of the case at once (what the machine gives independent runs)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -150,7 +193,10 @@ def main(argv: list[str] | None = None) -> int:
           f"serial {result['serial_s_per_step'] * 1e3:.1f} ms/step, distributed "
           f"{result['parallel_s_per_step'] * 1e3:.1f} ms/step, efficiency "
           f"{result['efficiency']:.3f} (blocks: median {result['efficiency_block_median']:.3f},"
-          f" quartiles {q[0]:.3f}-{q[1]:.3f}) -> {args.out}", file=sys.stderr)
+          f" quartiles {q[0]:.3f}-{q[1]:.3f})"
+          + (f"; concurrency {result['concurrency']:.3f}, against the concurrent serial runs "
+             f"{result['efficiency_vs_concurrent_serial']:.3f}" if args.ceiling else "")
+          + f" -> {args.out}", file=sys.stderr)
     return 0
 
 
