@@ -33,17 +33,24 @@ on the same series, term by term, per step and per rank of n particles, P ranks:
     collectives    k (2 a log2 P) + P r / B           k small Allreduces per step (dt,
                                                       displacement, loads); the checks'
                                                       allgather of P records of r bytes
-    global grid    t_g N / q                          the O(global buckets) passes of a
-                                                      rebuild (bucket counts, the sort's
-                                                      counter, the owner array): N / q
-                                                      buckets of q particles (measured t_g)
+    bucket grid    t_g ((n + g) / q + N / (q k))      the per-bucket passes: at every list
+                                                      rebuild over the window of the rank's
+                                                      buckets (the sort's counter, the slab
+                                                      counter, the wall scan's: (n + g) / q
+                                                      buckets, Decomposition.window); at a
+                                                      decomposition over the global grid
+                                                      (bucket counts and weights, the owner
+                                                      array): N / q buckets, every k steps;
+                                                      q particles per bucket (measured t_g)
 
 Two scenarios: "as built" (the code of today: a 2-layer halo, decompositions every k
-steps, a resort at every list rebuild), and "threaded decomposition, distributed owner
-map": the two changes the model shows are needed at the seed's sizes (the decomposition's
-and resort's passes run on one core of the rank, divided by c e once threaded; the owner
-array and per-bucket passes cover only the rank's buckets and its halo, the global-grid
-term goes).
+steps, a resort at every list rebuild over the window of the rank's buckets; session 8:
+until then the resort's and the list's bucket passes covered the global grid at every
+rebuild), and "threaded decomposition, distributed owner map": the two changes the model
+shows are needed at the seed's sizes (the decomposition's and resort's passes run on one
+core of the rank, divided by c e once threaded; the owner array and a decomposition's
+per-bucket passes cover only the rank's buckets and its halo, the global term N / (q k)
+goes).
 
 Measured inputs: t_c and t_r from the 2-rank E-MPS run of ``mps_scaling.json`` (lists
 every step; its 20 timed steps hold no decomposition, so its decomposition phase is the
@@ -168,8 +175,9 @@ def predict(n: int, ranks: int, costs: dict, args: argparse.Namespace,
     halo += (26 * args.latency + FULL_EXCHANGE_BYTES * g * per_byte) / k
     collectives = (args.allreduces * 2.0 * args.latency * math.log2(max(ranks, 2))
                    + ranks * args.record_bytes / args.bandwidth)
-    buckets = (n + g) / args.particles_per_bucket if fixed else n * ranks / \
-        args.particles_per_bucket
+    q = args.particles_per_bucket
+    # every rebuild: the window of the rank's buckets; a decomposition: the global grid
+    buckets = (n + g) / q + (0.0 if fixed else n * ranks / q / k)
     grid = costs["t_g_s_per_bucket"] * buckets
     total = compute + decomposition + halo + collectives + grid
     return {"ranks": ranks, "particles": n * ranks, "ghosts_per_rank": g,

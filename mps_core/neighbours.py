@@ -14,7 +14,7 @@ a skin so that one list serves the three passes of a step.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit, prange
@@ -24,11 +24,17 @@ from mps_core.jit import FAST, FAST_INLINE, PARALLEL, SERIAL
 
 @dataclass
 class BucketGrid:
-    """Regular buckets of side ``side`` >= search radius covering a box."""
+    """Regular buckets of side ``side`` >= search radius covering a box, or a window of
+    such a grid (:meth:`window`): bucket (i, j, k) has its lower corner at
+    lo + (offset + (i, j, k)) side, so a window computes every coordinate as its whole grid
+    does (the same floating-point operations: the same lists and keys) while its
+    bucket-sized arrays cover only its own buckets."""
 
-    lo: np.ndarray  # (d,) lower corner
+    lo: np.ndarray  # (d,) lower corner of the whole grid
     side: float
     shape: np.ndarray  # (3,) int64 buckets per axis (1 on the z axis in 2D)
+    #: (3,) int64: the first bucket of this grid in the whole grid (zeros: the whole grid)
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=np.int64))
 
     @classmethod
     def covering(cls, lo, hi, radius: float) -> BucketGrid:
@@ -45,6 +51,17 @@ class BucketGrid:
     @property
     def count(self) -> int:
         return int(np.prod(self.shape))
+
+    def window(self, first, last) -> BucketGrid:
+        """The buckets ``first`` .. ``last`` (per axis, inclusive, in this grid's
+        coordinates) as a grid of their own."""
+        first = np.asarray(first, dtype=np.int64)
+        last = np.asarray(last, dtype=np.int64)
+        if np.any(first < 0) or np.any(last >= self.shape) or np.any(last < first):
+            raise ValueError(f"window {first.tolist()} .. {last.tolist()} outside the "
+                             f"grid of {self.shape.tolist()} buckets")
+        return BucketGrid(lo=self.lo, side=self.side, shape=last - first + 1,
+                          offset=np.asarray(self.offset, dtype=np.int64) + first)
 
 
 @njit(**PARALLEL)
@@ -68,6 +85,87 @@ def bucket_of(x, lo, side, shape, out):
             stride *= shape[k]
         out[i] = idx
     return outside.sum()
+
+
+@njit(**PARALLEL)
+def _bucket_of_window(x, lo, side, shape, first, wshape, out, wout):
+    """:func:`bucket_of` into ``out`` and the same buckets' ids in the window of
+    ``wshape`` buckets from bucket ``first`` into ``wout`` (the window must hold them);
+    returns the number of particles outside the grid."""
+    n, d = x.shape
+    outside = 0
+    for i in prange(n):
+        idx = 0
+        widx = 0
+        stride = 1
+        wstride = 1
+        off = 0
+        for k in range(d):
+            c = int(math.floor((x[i, k] - lo[k]) / side))
+            if c < 0:
+                c = 0
+                off = 1
+            elif c >= shape[k]:
+                c = shape[k] - 1
+                off = 1
+            idx += c * stride
+            widx += (c - first[k]) * wstride
+            stride *= shape[k]
+            wstride *= wshape[k]
+        outside += off
+        out[i] = idx
+        wout[i] = widx
+    return outside
+
+
+@njit(**SERIAL)
+def _bounds(x, low, high):
+    """low[k], high[k] = the smallest and largest x[:, k] (numpy's reduction along the
+    first axis of an (n, 3) array is strided: 15x slower); False if one is not finite."""
+    n, d = x.shape
+    for k in range(d):
+        low[k] = x[0, k]
+        high[k] = x[0, k]
+    for i in range(1, n):
+        for k in range(d):
+            low[k] = min(low[k], x[i, k])
+            high[k] = max(high[k], x[i, k])
+    finite = True
+    for k in range(d):
+        finite &= math.isfinite(low[k]) and math.isfinite(high[k])
+    return finite
+
+
+def bucket_window(grid: BucketGrid, x: np.ndarray) -> tuple[BucketGrid, np.ndarray,
+                                                             np.ndarray, int]:
+    """(the smallest window of ``grid`` (:meth:`BucketGrid.window`) holding the bucket of
+    every position of ``x``, each position's bucket in ``grid`` (:func:`bucket_of`), its id
+    in the window, the number of positions outside the grid): the bucket-sized arrays of
+    a sort and a list build then cover the buckets of one rank's rows, not the whole
+    domain's. The window's corners are the buckets of the smallest and largest coordinate
+    on each axis (the bucket of a coordinate never decreases with it). Window ids increase
+    with the grid's ids (both number x fastest, then y, then z), so a sort by window id is
+    the sort by bucket."""
+    x = np.ascontiguousarray(x, dtype=float)
+    n, d = x.shape
+    shape = np.asarray(grid.shape, dtype=np.int64)
+    first = np.zeros(3, dtype=np.int64)
+    last = shape - 1  # the whole grid for no positions or a non-finite one
+    low, high = np.empty(d), np.empty(d)
+    if n and _bounds(x, low, high):
+        lo = np.asarray(grid.lo, dtype=float)
+        for k, (a, b) in enumerate(zip(low, high, strict=True)):
+            first[k], last[k] = (min(max(int(math.floor((v - lo[k]) / grid.side)), 0),
+                                     int(shape[k]) - 1) for v in (a, b))
+    window = grid.window(first, last)
+    bucket = np.empty(n, dtype=np.int64)
+    ids = np.empty(n, dtype=np.int64)
+    # every bucket lies in the window: a coordinate's bucket, the same clamped floor of
+    # the same quotient in the kernel as at the corners, never decreases with it
+    outside = _bucket_of_window(x, np.asarray(grid.lo, dtype=float), float(grid.side), shape,
+                                first, np.asarray(window.shape, dtype=np.int64), bucket,
+                                ids) if n else 0
+    return window, bucket, ids, int(outside)
 
 
 @njit(**SERIAL)
@@ -141,24 +239,26 @@ SLABS = 4
 
 
 @njit(inline="always", **SERIAL)
-def x_key(v, lo, per_slab, nkeys):
+def x_key(v, lo, per_slab, koff, nkeys):
     """Order key along x: the x slab of width side/SLABS, floor((v - lo) SLABS / side)
-    (``per_slab`` = SLABS / side), clamped to the grid's ``nkeys`` = nx SLABS slabs;
-    non-decreasing in v, and key // SLABS is the bucket column of :func:`bucket_of` (up to
-    the rounding of a product against a quotient, which :func:`slab_counter` absorbs)."""
-    return min(max(int(math.floor((v - lo) * per_slab)), 0), nkeys - 1)
+    (``per_slab`` = SLABS / side) less ``koff`` (a window's offset[0] SLABS), clamped to
+    the grid's ``nkeys`` = nx SLABS slabs; non-decreasing in v, and key // SLABS is the
+    bucket column of :func:`bucket_of` (up to the rounding of a product against a
+    quotient, which :func:`slab_counter` absorbs)."""
+    return min(max(int(math.floor((v - lo) * per_slab)) - koff, 0), nkeys - 1)
 
 
 @njit(**PARALLEL)
-def x_keys(x, lo, per_slab, nkeys, out):
+def x_keys(x, lo, per_slab, koff, nkeys, out):
     """out[i] = :func:`x_key` of particle i."""
     for i in prange(x.shape[0]):
-        out[i] = x_key(x[i, 0], lo, per_slab, nkeys)
+        out[i] = x_key(x[i, 0], lo, per_slab, koff, nkeys)
 
 
 def grid_keys(x: np.ndarray, grid: BucketGrid, out: np.ndarray) -> None:
     """:func:`x_keys` on the grid's slabs."""
-    x_keys(x, float(grid.lo[0]), SLABS / float(grid.side), int(grid.shape[0]) * SLABS, out)
+    x_keys(x, float(grid.lo[0]), SLABS / float(grid.side), int(grid.offset[0]) * SLABS,
+           int(grid.shape[0]) * SLABS, out)
 
 
 #: bits of the gid in :func:`order_keys` (gids from 0 to 2^40 - 1)
@@ -166,13 +266,13 @@ GID_BITS = 40
 
 
 @njit(**PARALLEL)
-def _order_keys(x, gid, lo, per_slab, nkeys, out):
+def _order_keys(x, gid, lo, per_slab, koff, nkeys, out):
     """out[i] = x_key(x_i) 2^GID_BITS + gid_i; returns the number of gids out of range."""
     bad = 0
     for i in prange(x.shape[0]):
         g = gid[i]
         bad += (g < 0) | (g >> GID_BITS != 0)
-        out[i] = (np.int64(x_key(x[i, 0], lo, per_slab, nkeys)) << GID_BITS) | g
+        out[i] = (np.int64(x_key(x[i, 0], lo, per_slab, koff, nkeys)) << GID_BITS) | g
     return bad
 
 
@@ -186,7 +286,8 @@ def order_keys(x: np.ndarray, gid: np.ndarray, grid: BucketGrid) -> np.ndarray:
     out = np.empty(x.shape[0], dtype=np.int64)
     if x.shape[0]:
         bad = _order_keys(x, np.asarray(gid, dtype=np.int64), float(grid.lo[0]),
-                          SLABS / float(grid.side), int(grid.shape[0]) * SLABS, out)
+                          SLABS / float(grid.side), int(grid.offset[0]) * SLABS,
+                          int(grid.shape[0]) * SLABS, out)
         if bad:
             raise ValueError(f"{bad} particle gids outside 0 .. 2^{GID_BITS} - 1")
     return out
@@ -237,8 +338,8 @@ def _slab_gap(v, lo, side, c):
 
 
 @njit(**FAST_INLINE)
-def _scan_row(x, i, bucket, counter, shape, lo, side, radius2, trim, slabs, fill, scratch,
-              d):
+def _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2, trim, slabs, fill,
+              scratch, d):
     """Neighbours of bucket-sorted particle i: their number and, with ``fill``, their rows
     in ``scratch[:m]`` (grown when needed; returned with the count).
 
@@ -251,10 +352,13 @@ def _scan_row(x, i, bucket, counter, shape, lo, side, radius2, trim, slabs, fill
     h² = R² - gap_y² - gap_z²: a row the sphere misses is skipped, and about 40 % of the
     candidates go (re = 2.1 l0). The count is branch-free; the fill stores the hits behind
     a branch (a run's hits come in clusters, which predict well: 1.2x faster than storing
-    every candidate and advancing past the hits)."""
+    every candidate and advancing past the hits). ``shape`` and ``off``: the grid's
+    (a window's buckets and its first bucket in the whole grid, which the slab geometry
+    is computed in)."""
     rz = 1 if d == 3 else 0
     per_slab = SLABS / side
     nkeys = shape[0] * SLABS
+    koff = off[0] * SLABS
     bx, by, bz = _decompose(bucket[i], shape)
     lo_x = max(bx - 1, 0)
     hi_x = min(bx + 1, shape[0] - 1)
@@ -263,17 +367,17 @@ def _scan_row(x, i, bucket, counter, shape, lo, side, radius2, trim, slabs, fill
     c1 = x[i, 1]
     c2 = x[i, 2] if d == 3 else 0.0
     for cz in range(max(bz - rz, 0), min(bz + rz, shape[2] - 1) + 1):
-        gz = _slab_gap(c2, lo[2], side, cz) if d == 3 else 0.0
+        gz = _slab_gap(c2, lo[2], side, cz + off[2]) if d == 3 else 0.0
         for cy in range(max(by - 1, 0), min(by + 1, shape[1] - 1) + 1):
             row = shape[0] * (cy + shape[1] * cz)
             if trim:
-                gy = _slab_gap(c1, lo[1], side, cy)
+                gy = _slab_gap(c1, lo[1], side, cy + off[1])
                 h2 = radius2 - gy * gy - gz * gz
                 if h2 <= 0.0:
                     continue
                 h = math.sqrt(h2)
-                k0 = x_key(c0 - h, lo[0], per_slab, nkeys)
-                k1 = x_key(c0 + h, lo[0], per_slab, nkeys)
+                k0 = x_key(c0 - h, lo[0], per_slab, koff, nkeys)
+                k1 = x_key(c0 + h, lo[0], per_slab, koff, nkeys)
                 a = slabs[row * SLABS + k0]
                 e = slabs[row * SLABS + k1 + 1]
             else:
@@ -297,8 +401,8 @@ def _scan_row(x, i, bucket, counter, shape, lo, side, radius2, trim, slabs, fill
 
 
 @njit(**FAST)
-def _scan_direct(x, bucket, counter, shape, lo, side, radius2, trim, slabs, rows, start,
-                 index, fill, dims):
+def _scan_direct(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs, rows,
+                 start, index, fill, dims):
     """Count (fill=False: ``start[i + 1]``) or write (fill=True: at ``start[i]``) the
     neighbours of bucket-sorted particles (:func:`_scan_row`), in blocks of particles
     that share a scratch buffer. ``rows`` (empty: every row) masks the rows to list; the
@@ -311,8 +415,8 @@ def _scan_direct(x, bucket, counter, shape, lo, side, radius2, trim, slabs, rows
         for i in range(blk * _BLOCK, min(n, (blk + 1) * _BLOCK)):
             if rows.size and not rows[i]:
                 continue  # start[i + 1] stays 0
-            m, scratch = _scan_row(x, i, bucket, counter, shape, lo, side, radius2, trim,
-                                   slabs, fill, scratch, d)
+            m, scratch = _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2,
+                                   trim, slabs, fill, scratch, d)
             if fill:
                 s0 = start[i]
                 for q in range(m):
@@ -322,8 +426,8 @@ def _scan_direct(x, bucket, counter, shape, lo, side, radius2, trim, slabs, rows
 
 
 @njit(**FAST)
-def _scan_chunk(x, bucket, counter, shape, lo, side, radius2, trim, slabs, rows, i0, i1,
-                cap, buf, counts, dims):
+def _scan_chunk(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs, rows, i0,
+                i1, cap, buf, counts, dims):
     """One pass over the rows i0 .. i1 - 1: the neighbours of row i in
     ``buf[(i - i0) cap:]`` (the first ``cap`` of them) and their number in
     ``counts[i - i0]`` (a count above ``cap``: the row is written later, at its place)."""
@@ -335,8 +439,8 @@ def _scan_chunk(x, bucket, counter, shape, lo, side, radius2, trim, slabs, rows,
             if rows.size and not rows[i]:
                 counts[i - i0] = 0
                 continue
-            m, scratch = _scan_row(x, i, bucket, counter, shape, lo, side, radius2, trim,
-                                   slabs, True, scratch, d)
+            m, scratch = _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2,
+                                   trim, slabs, True, scratch, d)
             counts[i - i0] = m
             base = (i - i0) * cap
             for q in range(min(m, cap)):
@@ -600,8 +704,9 @@ def build_direct(x: np.ndarray, grid: BucketGrid, radius: float,
         grid_keys(x, grid, keys)
         slabs = slab_counter(bucket, keys, grid)
         del keys
-    args = (x, bucket, counter, grid.shape, lo, float(grid.side), radius * radius, trim,
-            slabs, rows)
+    off = np.asarray(grid.offset, dtype=np.int64)
+    args = (x, bucket, counter, grid.shape, off, lo, float(grid.side), radius * radius,
+            trim, slabs, rows)
     if reuse is not None and reuse.max_row > 0 and n > 0:
         return _build_one_pass(args, n, start, reuse, radius, d)
     _scan_direct(*args, start, np.zeros(0, dtype=np.int32), False, d)

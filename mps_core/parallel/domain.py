@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from mps_core.neighbours import BucketGrid, bucket_of, order_keys
+from mps_core.neighbours import BucketGrid, bucket_window, order_keys, sorted_buckets
 from mps_core.parallel.comm import get_comm
 from mps_core.parallel.halo import HaloExchanger
 from mps_core.parallel.migrate import (
@@ -52,7 +52,11 @@ class Decomposition:
         self.halo = HaloExchanger(grid.shape, self.comm, self.layers)
         self.balance: Balance | None = None
         self.rebalances = 0
+        #: the seed's ``counter`` of the sorted local rows, over the buckets of
+        #: :attr:`window`, and each row's bucket in that window (:meth:`resort`)
         self.counter: np.ndarray | None = None
+        self.window: BucketGrid = grid
+        self.window_bucket = np.zeros(0, dtype=np.int64)
         #: local rows outside the grid at the last sort (they sit in an edge bucket that
         #: does not contain them, so the neighbour scan may not trim its runs)
         self.outside = 0
@@ -150,13 +154,17 @@ class Decomposition:
 
     def _sort_rows(self, particles: Particles) -> np.ndarray:
         """Sort every local row by (bucket, :func:`~mps_core.neighbours.order_keys`) where
-        it is now; sets :attr:`outside`, returns the seed's ``counter``."""
-        bucket = np.empty(particles.size, dtype=np.int64)
-        self.outside = int(bucket_of(np.ascontiguousarray(particles.x), self.grid.lo,
-                                     self.grid.side, self.grid.shape, bucket)) \
-            if particles.size else 0
-        key = order_keys(particles.x, particles.gid, self.grid)
-        return self.halo.resort(particles, bucket, key)
+        it is now; sets :attr:`outside`, :attr:`window` (the smallest window of the grid
+        that holds the local rows: a sort, a list build and a wall scan then pass over
+        this rank's buckets, not the whole grid's, whose count grows with the rank count
+        at a fixed load per rank) and :attr:`window_bucket`; returns the seed's
+        ``counter`` over the window."""
+        self.window, bucket, ids, self.outside = bucket_window(self.grid, particles.x)
+        key = order_keys(particles.x, particles.gid, self.grid)  # the whole grid's slabs
+        counter = self.halo.resort(particles, bucket, key, window=(ids, self.window.count))
+        sorted_buckets(counter, ids)  # the rows' window ids in their new order
+        self.window_bucket = ids
+        return counter
 
     def select_rows(self, mask: np.ndarray) -> None:
         """The local rows that refreshes with ``subset=True`` send and receive (collective:

@@ -498,11 +498,12 @@ class ParallelSimulation(StepLoop):
         if p.neighbour_mode == "direct":
             # rows of the owned particles but the dummies (as Simulation: their walls by a
             # scan); ghost rows stay empty; the same in the 'indirect' branch
-            nl = build_direct(pt.x, self.grid, p.list_radius, self.dec.bucket, self.dec.counter,
-                              trim=self.dec.outside == 0, rows=owned & (pt.kind != DUMMY),
-                              reuse=spare)
+            # over the window of the rank's buckets (Decomposition.window)
+            nl = build_direct(pt.x, self.dec.window, p.list_radius, self.dec.window_bucket,
+                              self.dec.counter, trim=self.dec.outside == 0,
+                              rows=owned & (pt.kind != DUMMY), reuse=spare)
         else:
-            nl = build_indirect(pt.x, self.grid, p.list_radius, self.dec.bucket,
+            nl = build_indirect(pt.x, self.dec.window, p.list_radius, self.dec.window_bucket,
                                 rows=owned & (pt.kind != DUMMY))
         walls, ghosts_covered, unset = self._dummy_walls(pt)
         # (any rank's ghosts decomposed before their owner chose walls, any rank lacking
@@ -542,10 +543,11 @@ class ParallelSimulation(StepLoop):
         """The nearest wall row of every local dummy, by a bucket scan (-1: none)."""
         p = self.params
         if p.neighbour_mode == "direct":
-            return nearest_of_kind_direct(pt.x, pt.kind, self.grid, self.dec.bucket,
-                                          self.dec.counter, p.list_radius, DUMMY, WALL)
-        return nearest_of_kind_indirect(pt.x, pt.kind, self.grid, self.dec.bucket,
-                                        p.list_radius, DUMMY, WALL)
+            return nearest_of_kind_direct(pt.x, pt.kind, self.dec.window,
+                                          self.dec.window_bucket, self.dec.counter,
+                                          p.list_radius, DUMMY, WALL)
+        return nearest_of_kind_indirect(pt.x, pt.kind, self.dec.window,
+                                        self.dec.window_bucket, p.list_radius, DUMMY, WALL)
 
     def _dummy_walls(self, pt: Particles) -> tuple[np.ndarray, bool, bool]:
         """(the wall row of every dummy, -1 elsewhere, the rows the gradient phase copies

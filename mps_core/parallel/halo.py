@@ -464,19 +464,25 @@ class HaloExchanger:
         return self.resort(particles, self._bucket)
 
     def resort(self, particles: Particles, bucket: np.ndarray,
-               key: np.ndarray | None = None) -> np.ndarray:
+               key: np.ndarray | None = None,
+               window: tuple[np.ndarray, int] | None = None) -> np.ndarray:
         """Sort the local rows, owned and ghosts, by (bucket, ``key``) for ``bucket``, the
         bucket of every local row now (particles move between decompositions: see
         :meth:`~mps_core.parallel.domain.Decomposition.resort`), and ``key`` an int64
         order inside a bucket (default the gid: the order a fresh exchange and
         :meth:`sort_local` give); the ghost set and the tables stay, following their
-        rows. Returns the seed's ``counter``."""
+        rows. Returns the seed's ``counter``: over the whole grid, or with ``window`` =
+        (the rows' ids in a window of the grid, its bucket count), from
+        :func:`~mps_core.neighbours.bucket_window`, over that window's buckets (the same
+        order: window ids increase with bucket ids)."""
         self._check_rows(particles)
         bucket = np.asarray(bucket, dtype=np.int64)
         if bucket.shape != (particles.size,):
             raise ValueError(f"{bucket.size} buckets for {particles.size} local rows")
-        order, counter = bucket_gid_sort(bucket, particles.gid if key is None else key,
-                                         self.nbuckets)
+        ids, count = (bucket, self.nbuckets) if window is None else window
+        if np.shape(ids) != bucket.shape:
+            raise ValueError(f"{np.size(ids)} window ids for {bucket.size} local rows")
+        order, counter = bucket_gid_sort(ids, particles.gid if key is None else key, count)
         if not np.array_equal(order, np.arange(order.size)):
             self.permute(particles, order)
         self._bucket = np.ascontiguousarray(bucket[order])

@@ -166,3 +166,51 @@ def test_dummies_walls_carried_through_rebuilds_are_the_scans_choice(rebuild):
     assert np.mean(wall >= 0) > 0.9  # (outer corner dummies have none within the radius)
     assert np.all(pt.kind[wall[wall >= 0]] == WALL)
     assert np.all(carried[~dummies] == -1)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("trim", [True, False])
+def test_a_list_over_the_window_of_the_particles_buckets_equals_the_whole_grids(dim, trim):
+    """A rank's rows fill a corner of the domain's bucket grid: its sort, list build and
+    wall scan run over the window of its buckets (``bucket_window``), whose counters have
+    the window's size, and give the whole grid's list entry for entry (the slab geometry
+    is computed in the whole grid) and the same nearest particles."""
+    from mps_core.neighbours import (
+        BucketGrid,
+        bucket_of,
+        bucket_order,
+        bucket_window,
+        build_direct,
+        build_indirect,
+        nearest_of_kind_direct,
+    )
+
+    rng = np.random.default_rng(11 + dim)
+    n = 4000 if dim == 2 else 6000
+    x = 0.2 + 0.3 * rng.uniform(0.0, 1.0, (n, dim))  # a corner of the unit box
+    radius = 0.02 if dim == 2 else 0.05
+    grid = BucketGrid.covering(np.zeros(dim), np.ones(dim), radius)
+    p = Particles.from_positions(x)
+    p.gid = rng.permutation(n).astype(np.int64)
+    p.kind[rng.uniform(size=n) < 0.2] = 1
+    bucket = np.empty(n, dtype=np.int64)
+    assert bucket_of(p.x, grid.lo, grid.side, grid.shape, bucket) == 0
+    order, counter = bucket_order(p.x, bucket, grid, p.gid)
+    p.permute(order)
+    bucket = bucket[order]
+    window, same, ids, outside = bucket_window(grid, p.x)
+    assert np.array_equal(same, bucket) and outside == 0
+    assert window.count < grid.count / 8 and np.all(np.diff(ids) >= 0)
+    _, wcounter = counting_sort(ids, window.count)
+    assert wcounter.size == window.count + 1
+    whole = build_direct(p.x, grid, radius, bucket, counter, trim=trim)
+    part = build_direct(p.x, window, radius, ids, wcounter, trim=trim)
+    assert whole.pairs > 10 * n
+    assert np.array_equal(part.start, whole.start) and np.array_equal(part.index, whole.index)
+    linked = build_indirect(p.x, window, radius, ids)
+    assert np.array_equal(linked.start, whole.start)
+    near = nearest_of_kind_direct(p.x, p.kind, grid, bucket, counter, radius, 0, 1)
+    assert np.array_equal(nearest_of_kind_direct(p.x, p.kind, window, ids, wcounter, radius,
+                                                 0, 1), near)
+    with pytest.raises(ValueError, match="outside the grid"):
+        grid.window(np.zeros(3, dtype=np.int64), grid.shape)

@@ -123,8 +123,10 @@ def test_two_layer_halo_serves_every_move_within_its_margin_and_no_more(nprocs):
         inside, beyond = result[f"{dim}_0.999"], result[f"{dim}_2.0"]
         assert inside["margin"] == pytest.approx(0.05)  # (2 x side 0.1 - radius 0.1) / 2
         # every particle moved by the margin: the old ghosts complete each owned
-        # particle's neighbourhood, and the resorted rows list them in serial order
+        # particle's neighbourhood, and the resorted rows list them in serial order, from
+        # a counter over the window of the rank's buckets (smaller than the grid)
         assert inside["complete"] and inside["sorted"] and inside["serial_order"]
+        assert inside["window"]
         # by twice the margin: some owned particle misses a neighbour (the margin is tight)
         assert beyond["complete"] is False
 
@@ -248,7 +250,10 @@ def test_decomposition_takes_particles_added_after_drop_ghosts():
     p.permute(np.arange(p.size)[::-1][:450])  # outflow removed 50, order scrambled
     dec.rebuild(p, sort=True)
     assert dec.n_owned == 450 and np.all(np.diff(dec.bucket) >= 0)
-    assert np.array_equal(np.diff(dec.counter), np.bincount(dec.bucket, minlength=grid.count))
+    # the counter is over the window of the local rows' buckets, their ids in it follow
+    assert np.array_equal(np.diff(dec.counter),
+                          np.bincount(dec.window_bucket, minlength=dec.window.count))
+    assert np.all(np.diff(dec.window_bucket) >= 0)
 
 
 def test_one_rank_reductions_return_the_local_values():

@@ -10,7 +10,7 @@ import numpy as np
 from _common import all_true, fill, report, run_main, world
 from halo import neighbours_complete
 
-from mps_core.neighbours import BucketGrid, bucket_order, build_direct, grid_keys
+from mps_core.neighbours import BucketGrid, bucket_order, bucket_window, build_direct, grid_keys
 from mps_core.parallel import Decomposition, buckets_of
 from mps_core.particles import Particles
 
@@ -54,8 +54,15 @@ def run_case(comm, rank, size, dim, scale):
            "complete": all_true(comm, neighbours_complete_rows(p, own, moved, radius))}
     if scale < 1.0:
         serial = serial_lists(moved, grid)
-        nl = build_direct(p.x, grid, radius, dec.bucket, dec.counter,
+        # the list over the window of this rank's buckets, as the driver builds it
+        nl = build_direct(p.x, dec.window, radius, dec.window_bucket, dec.counter,
                           trim=dec.outside == 0)
+        window, bucket, ids, _ = bucket_window(grid, p.x)
+        out["window"] = all_true(comm, bool(
+            np.array_equal(bucket, dec.bucket) and np.array_equal(ids, dec.window_bucket)
+            and dec.counter.size == window.count + 1
+            and np.array_equal(window.offset, dec.window.offset)
+            and (size == 1 or window.count < grid.count)))
         same = all(p.gid[nl.index[nl.start[i]:nl.start[i + 1]]].tolist() ==
                    serial[int(p.gid[i])] for i in np.flatnonzero(own))
         slab = np.empty(p.size, dtype=np.int32)
