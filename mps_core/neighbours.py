@@ -89,9 +89,10 @@ def bucket_of(x, lo, side, shape, out):
 
 @njit(**PARALLEL)
 def _bucket_of_window(x, lo, side, shape, first, wshape, out, wout):
-    """:func:`bucket_of` into ``out`` and the same buckets' ids in the window of
-    ``wshape`` buckets from bucket ``first`` into ``wout`` (the window must hold them);
-    returns the number of particles outside the grid."""
+    """:func:`bucket_of` into ``out`` (unless it is empty) and the same buckets' ids in the
+    window of ``wshape`` buckets from bucket ``first`` into ``wout`` (the window must hold
+    them); returns the number of particles outside the grid."""
+    grid_ids = out.size > 0
     n, d = x.shape
     outside = 0
     for i in prange(n):
@@ -113,7 +114,8 @@ def _bucket_of_window(x, lo, side, shape, first, wshape, out, wout):
             stride *= shape[k]
             wstride *= wshape[k]
         outside += off
-        out[i] = idx
+        if grid_ids:
+            out[i] = idx
         wout[i] = widx
     return outside
 
@@ -136,13 +138,16 @@ def _bounds(x, low, high):
     return finite
 
 
-def bucket_window(grid: BucketGrid, x: np.ndarray) -> tuple[BucketGrid, np.ndarray,
-                                                             np.ndarray, int]:
+def bucket_window(grid: BucketGrid, x: np.ndarray, ids: np.ndarray | None = None,
+                  grid_ids: bool = True) -> tuple[BucketGrid, np.ndarray | None,
+                                                  np.ndarray, int]:
     """(the smallest window of ``grid`` (:meth:`BucketGrid.window`) holding the bucket of
-    every position of ``x``, each position's bucket in ``grid`` (:func:`bucket_of`), its id
-    in the window, the number of positions outside the grid): the bucket-sized arrays of
-    a sort and a list build then cover the buckets of one rank's rows, not the whole
-    domain's. The window's corners are the buckets of the smallest and largest coordinate
+    every position of ``x``, each position's bucket in ``grid`` (:func:`bucket_of`; None
+    without ``grid_ids``), its id in the window (written into ``ids`` when given), the
+    number of positions outside the grid): the bucket-sized arrays of a sort and a list
+    build then cover the buckets of the particles (one rank's rows; a serial run's
+    particles, whose default domain box is twice their extent on each axis), not the
+    whole grid's. The window's corners are the buckets of the smallest and largest coordinate
     on each axis (the bucket of a coordinate never decreases with it). Window ids increase
     with the grid's ids (both number x fastest, then y, then z), so a sort by window id is
     the sort by bucket."""
@@ -158,14 +163,15 @@ def bucket_window(grid: BucketGrid, x: np.ndarray) -> tuple[BucketGrid, np.ndarr
             first[k], last[k] = (min(max(int(math.floor((v - lo[k]) / grid.side)), 0),
                                      int(shape[k]) - 1) for v in (a, b))
     window = grid.window(first, last)
-    bucket = np.empty(n, dtype=np.int64)
-    ids = np.empty(n, dtype=np.int64)
+    bucket = np.empty(n if grid_ids else 0, dtype=np.int64)
+    if ids is None:
+        ids = np.empty(n, dtype=np.int64)
     # every bucket lies in the window: a coordinate's bucket, the same clamped floor of
     # the same quotient in the kernel as at the corners, never decreases with it
     outside = _bucket_of_window(x, np.asarray(grid.lo, dtype=float), float(grid.side), shape,
                                 first, np.asarray(window.shape, dtype=np.int64), bucket,
                                 ids) if n else 0
-    return window, bucket, ids, int(outside)
+    return window, bucket if grid_ids else None, ids, int(outside)
 
 
 @njit(**SERIAL)
@@ -570,15 +576,19 @@ def sort_within_buckets(key, order, counter):
             order[r + 1] = item
 
 
-def bucket_order(x: np.ndarray, bucket: np.ndarray, grid: BucketGrid, gid: np.ndarray):
+def bucket_order(x: np.ndarray, bucket: np.ndarray, grid: BucketGrid, gid: np.ndarray,
+                 key_grid: BucketGrid | None = None):
     """(order, counter): the counting sort by bucket, then each bucket by (x slab of width
     side/SLABS, gid) (:func:`order_keys`), the order in which :func:`build_direct` can trim
     its runs (``trim=True``) and the one the distributed driver gives its rows on any
     number of ranks. Slabs, not x itself: an exact x sort scrambles y and z and with them
     the memory locality of the lattice (it cost 28 % of the E-MPS step on 1.3 M
-    particles); inside a slab of a bucket (a few particles) the gid decides."""
+    particles); inside a slab of a bucket (a few particles) the gid decides. ``key_grid``:
+    the whole grid of ``grid``, a window (:func:`bucket_window`), whose slabs give the keys,
+    so that the order does not depend on the window (default ``grid``)."""
     order, counter = counting_sort(bucket, grid.count)
-    sort_within_buckets(order_keys(x, gid, grid), order, counter)
+    sort_within_buckets(order_keys(x, gid, grid if key_grid is None else key_grid), order,
+                        counter)
     return order, counter
 
 
@@ -799,6 +809,9 @@ class NeighbourSearch:
         self.mode = mode
         self.bucket = np.zeros(0, dtype=np.int64)
         self.counter = np.zeros(0, dtype=np.int64)
+        #: the buckets ``bucket`` and ``counter`` refer to: in 'direct' mode the window of
+        #: :attr:`grid` that holds the particles at the last update, else the grid
+        self.window = self.grid
         self.outside = 0
         self._spare: NeighbourList | None = None  # the last list, rewritten by the next
         self.carried: np.ndarray | None = None  #: the ``carry`` array of the last update
@@ -807,7 +820,7 @@ class NeighbourSearch:
         """The nearest ``target_kind`` particle in the list radius of every
         ``source_kind`` particle, on the buckets of the last update (int32 rows, -1)."""
         if self.mode == "direct":
-            return nearest_of_kind_direct(particles.x, particles.kind, self.grid,
+            return nearest_of_kind_direct(particles.x, particles.kind, self.window,
                                           self.bucket, self.counter, self.radius,
                                           source_kind, target_kind)
         return nearest_of_kind_indirect(particles.x, particles.kind, self.grid, self.bucket,
@@ -834,10 +847,14 @@ class NeighbourSearch:
         # (int32: a bucket grid of 2^31 buckets would not fit one rank's memory anyway)
         bucket = self.bucket if self.bucket.shape == (n,) else np.empty(n, dtype=np.int32)
         self.bucket = bucket
-        self.outside = int(bucket_of(x, self.grid.lo, self.grid.side, self.grid.shape, bucket))
         if self.mode == "direct":
-            self.counter = None  # the last one goes before the new one (grid-sized)
-            order, counter = bucket_order(x, bucket, self.grid, particles.gid)
+            # the buckets of the window that holds the particles: the counters, the slab
+            # counter and the scans' lookups cover it, not the whole domain box
+            self.counter = None  # the last one goes before the new one (window-sized)
+            self.window, _, _, self.outside = bucket_window(self.grid, x, ids=bucket,
+                                                            grid_ids=False)
+            order, counter = bucket_order(x, bucket, self.window, particles.gid,
+                                          key_grid=self.grid)
             particles.permute(order)
             if carry is not None:
                 self.carried = np.empty(n, dtype=np.int32)
@@ -850,8 +867,10 @@ class NeighbourSearch:
             spare, self._spare = self._spare, None
             self.counter = counter
             rows = None if skip_kind is None else particles.kind != skip_kind  # new order
-            return build_direct(x, self.grid, self.radius, self.bucket, counter,
+            return build_direct(x, self.window, self.radius, self.bucket, counter,
                                 trim=self.outside == 0, reuse=spare, rows=rows)
+        self.window = self.grid
+        self.outside = int(bucket_of(x, self.grid.lo, self.grid.side, self.grid.shape, bucket))
         rows = None if skip_kind is None else particles.kind != skip_kind
         self.carried = carry  # no reordering
         return build_indirect(x, self.grid, self.radius, bucket, rows=rows)

@@ -82,7 +82,7 @@ def test_one_pass_build_gives_the_two_pass_list_entry_for_entry(dim, longest):
     search = NeighbourSearch(x.min(0), x.max(0), radius)
     search.update(p)
     rows = rng.uniform(size=p.size) < 0.8
-    args = (p.x, search.grid, radius, search.bucket, search.counter)
+    args = (p.x, search.window, radius, search.bucket, search.counter)
     two = nb.build_direct(*args, trim=True, rows=rows)
     assert two.pairs > 0
     old = nb.NeighbourList(two.start.copy(), two.index[: two.pairs // 2].copy(), radius,
@@ -214,3 +214,11 @@ def test_a_list_over_the_window_of_the_particles_buckets_equals_the_whole_grids(
                                                  0, 1), near)
     with pytest.raises(ValueError, match="outside the grid"):
         grid.window(np.zeros(3, dtype=np.int64), grid.shape)
+    # a serial search in 'direct' mode sorts and lists over its particles' window too
+    search = NeighbourSearch(np.zeros(dim), np.ones(dim), radius)
+    q = Particles.from_positions(p.x.copy())  # already in order: the sort keeps it
+    q.gid = p.gid.copy()
+    nl = search.update(q)
+    assert search.window.count == window.count and search.counter.size == window.count + 1
+    assert np.array_equal(q.gid, p.gid)  # the order of bucket_order over the whole grid
+    assert np.array_equal(nl.start, whole.start) and np.array_equal(nl.index, whole.index)
