@@ -85,6 +85,13 @@ class Decomposition:
     def _cost(self, particles: Particles) -> np.ndarray | None:
         return None if self.cost is None else self.cost(particles)
 
+    def _scales(self) -> np.ndarray | None:
+        """Collective: every rank's measured slowness from the cost model (its
+        ``rank_scales`` method, e.g. :meth:`~mps_core.parallel.driver.PairLoad.rank_scales`),
+        or None."""
+        scales = getattr(self.cost, "rank_scales", None)
+        return None if scales is None else scales()
+
     def _secondary(self, particles: Particles) -> np.ndarray | None:
         """The cost model's second constraint per particle (its ``secondary`` method, e.g.
         :meth:`~mps_core.parallel.driver.PairLoad.secondary`), or None."""
@@ -118,7 +125,8 @@ class Decomposition:
             bucket, self.balance = rebalance(particles, bucket, self.owner, self.grid.shape,
                                              self.threshold, self.method,
                                              self._cost(particles), self.comm,
-                                             secondary=self._secondary(particles))
+                                             secondary=self._secondary(particles),
+                                             scales=self._scales())
             self.rebalances += int(self.balance.repartitioned)
             self.owner = self.balance.owner
         t1 = clock()

@@ -121,6 +121,9 @@ ENTRY_PASSES = np.array([14, 4, 2, 4, 4], dtype=np.int64)
 ENTRY_BUILD = 13
 #: steps after a repartition in which the partition is kept whatever the imbalance
 REPARTITION_COOLDOWN = 20
+#: steps between two load checks that ask for a decomposition out of turn (a check that
+#: finds no better partition has cost a decomposition for nothing)
+FORCED_CHECK_STEPS = 80
 #: per-particle work outside the pair loops (sorts, permutations, O(n) updates, checks), ns
 ROW_BASE = 40
 #: row length assumed before any list exists (the first partition): 3D, re = 2.1 l0
@@ -129,11 +132,13 @@ ROW_GUESS = 40
 
 class PairLoad:
     """Load model of the partition: particle i costs ``s_r (row_i (ENTRY_PASSES[kind_i] + f
-    ENTRY_BUILD) + ROW_BASE)``, its work in a step, from its row length in the neighbour
-    list of the last build; f is the share of steps that rebuild the list (1 for
+    ENTRY_BUILD) + ROW_BASE)`` on rank r, its work in a step, from its row length in the
+    neighbour list of the last build; f is the share of steps that rebuild the list (1 for
     ``rebuild = "step"``); s_r, the rank's measured seconds per model unit over the mean of
     the ranks (:meth:`calibrate`, smoothed), absorbs what the constants miss (a rank whose
-    cores are slower, cache effects, the O(n) work of a step). :meth:`record` takes the
+    cores are slower, cache effects, the O(n) work of a step). The partition gives rank r
+    the share 1/s_r of the model load (:meth:`rank_scales`): the scale belongs to the rank
+    that will hold the particles, not to the one that holds them now. :meth:`record` takes the
     owned rows in their order, which the next rebuild's particles keep; before the first
     list every row has ``ROW_GUESS`` entries. Balancing counts alone leaves the rank with
     the water doing most of the work (the seed balanced the work, to about 5 %).
@@ -181,6 +186,15 @@ class PairLoad:
         self.scale = (1.0 - a) * self.scale + a * float(np.clip(estimate, *self.CLIP))
         self.calibrations += 1
 
+    def imbalance(self) -> float:
+        """Collective: max/mean - 1 of the ranks' loads as measured, the model loads of
+        their rows times their scales (what a repartition would balance); 0 before any
+        list."""
+        mine = float(self.load.sum()) * self.scale if self.load is not None else 0.0
+        top = float(allreduce_max(np.array([mine]), self.comm)[0])
+        total = float(allreduce_sum(np.array([mine]), self.comm)[0])
+        return top / (total / get_comm(self.comm).Get_size()) - 1.0 if total > 0.0 else 0.0
+
     @staticmethod
     def secondary(particles: Particles) -> np.ndarray:
         """The second constraint of the partition: the fluid particles, whose phases
@@ -188,9 +202,20 @@ class PairLoad:
         balances the total but leaves the water on one rank is not taken."""
         return (particles.kind == FLUID).astype(np.int64)
 
+    def rank_scales(self) -> np.ndarray:
+        """Collective: s_r of every rank (one allgather), for the partition's shares
+        (:func:`~mps_core.parallel.migrate.rebalance`): a model load is the same work on
+        any rank, the scale is the rank's."""
+        comm = get_comm(self.comm)
+        out = np.empty(int(comm.Get_size()), dtype=np.float64)
+        comm.Allgather(np.array([float(self.scale)]), out)
+        return out
+
     def __call__(self, particles: Particles) -> np.ndarray:
+        """Integer model loads of the rows (``UNIT`` per model unit), without the scale:
+        :meth:`rank_scales` gives the ranks' scales to the partition."""
         if self.load is not None and self.load.size == particles.size:
-            return np.rint(self.load * (self.scale * self.UNIT)).astype(np.int64)
+            return np.rint(self.load * self.UNIT).astype(np.int64)
         guess = ROW_GUESS * (ENTRY_PASSES[particles.kind.astype(np.int64)] + ENTRY_BUILD) + \
             ROW_BASE
         return guess * self.UNIT
@@ -287,6 +312,7 @@ class ParallelSimulation(StepLoop):
         self._rebalance_now = False  # the load check asks the next rebuild to decompose
         self.decompositions = 0  # list rebuilds that decomposed afresh (the rest resort)
         self._repartitioned_at = -REPARTITION_COOLDOWN  # step of the last repartition
+        self._forced_at = -FORCED_CHECK_STEPS  # step of the last out-of-turn load check
         self.particles = share_of(particles, self.rank, self.size) if replicated else particles
         if self._track_build:
             self.particles.extra.setdefault("x_build", self.particles.x.copy())
@@ -464,6 +490,16 @@ class ParallelSimulation(StepLoop):
             busy = sum(self.timers[k] for k in KERNEL_PHASES)
             self.cost.calibrate(max(busy - self._busy_mark, 0.0))
             self._busy_mark, self._busy_step = busy, self.step_count
+            # the seed's trigger on measured loads: the most loaded rank over the mean by
+            # the threshold decomposes now, not when particles next move the halo's margin
+            # (a rank slower than the others for as long as a run would otherwise keep its
+            # share); the same decision on every rank (the conditions before the
+            # collective are)
+            if self.step_count - self._repartitioned_at >= REPARTITION_COOLDOWN and \
+                    self.step_count - self._forced_at >= FORCED_CHECK_STEPS and \
+                    self.cost.imbalance() > self.threshold:
+                self._rebalance_now = True
+                self._forced_at = self.step_count
         if self._decomposition_due():
             before, repartitions = self.dec.balance, self.dec.rebalances
             # no repartition within REPARTITION_COOLDOWN steps of the last: the measured
@@ -816,6 +852,7 @@ class ParallelSimulation(StepLoop):
         self._busy_mark = sum(self.timers[k] for k in KERNEL_PHASES)
         self._busy_step = int(state["step"])
         self._repartitioned_at = -REPARTITION_COOLDOWN
+        self._forced_at = -FORCED_CHECK_STEPS
         self.dec = self._new_decomposition()
         self._distributed = False
         self._restore_clock(state)

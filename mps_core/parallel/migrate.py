@@ -153,29 +153,35 @@ class Balance:
 
 def rebalance(particles: Particles, bucket: np.ndarray, owner: np.ndarray, shape,
               threshold: float = 0.05, method: str = "rcb", cost: np.ndarray | None = None,
-              comm=None, force: bool = False,
-              secondary: np.ndarray | None = None) -> tuple[np.ndarray, Balance]:
+              comm=None, force: bool = False, secondary: np.ndarray | None = None,
+              scales: np.ndarray | None = None) -> tuple[np.ndarray, Balance]:
     """Repartition when ``max/mean - 1`` of the rank loads exceeds ``threshold`` (or
     ``force``), keeping the old partition unless the new one is better by a quarter of
     the threshold at least (measured loads are noisy: no repartition for nothing); then
     migrate (collective, ``particles`` changed in place). ``secondary``: an integer second
-    load per particle for :func:`~mps_core.parallel.partition.partition`. Returns the
-    sorted buckets of the particles now held and a :class:`Balance` with the owner array
-    to use from now on."""
+    load per particle for :func:`~mps_core.parallel.partition.partition`. ``scales``: each
+    rank's measured seconds per unit of ``cost`` over the ranks' mean (its slowness, as
+    :class:`~mps_core.parallel.driver.PairLoad` measures it; None: all 1); the loads
+    compared are then the ranks' times, load x scale, and the new partition gives rank r
+    the share 1/scale_r of the weight, which balances them wherever its particles come
+    from. Returns the sorted buckets of the particles now held and a :class:`Balance`
+    with the owner array to use from now on."""
     comm = get_comm(comm)
     size = int(comm.Get_size())
     bucket = np.asarray(bucket, dtype=np.int64).reshape(-1)
     weight = particle_weight(particles, cost)
     nb = int(np.prod(np.asarray(shape)))
-    load = rank_loads(bucket, owner, weight, comm).astype(np.float64)
+    scale = np.ones(size) if scales is None else np.asarray(scales, dtype=np.float64)
+    shares = None if scales is None else 1.0 / scale
+    load = rank_loads(bucket, owner, weight, comm).astype(np.float64) * scale
     before = float(load.max() / load.mean() - 1.0) if load.sum() > 0 else 0.0
     new_owner, after, changed = np.asarray(owner, dtype=np.int32), before, False
     if before > threshold or force:
         weights = bucket_weights(bucket, nb, weight, comm)
         second = None if secondary is None else \
             bucket_weights(bucket, nb, particle_weight(particles, secondary), comm)
-        candidate = partition(weights, shape, size, method, second)
-        cand_imb = imbalance(weights, candidate, size)
+        candidate = partition(weights, shape, size, method, second, shares)
+        cand_imb = imbalance(weights, candidate, size, shares)
         gain = before - cand_imb
         if (gain > 0.25 * threshold or (force and gain > 0)) and \
                 not np.array_equal(candidate, new_owner):

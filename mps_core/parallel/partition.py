@@ -67,9 +67,22 @@ def _nearest_cut(cum: np.ndarray, target: float) -> int:
 SECONDARY_SLACK = 0.02
 
 
-def partition_rcb(weights, shape, nranks: int, secondary=None) -> np.ndarray:
+def _shares(shares, nranks: int) -> np.ndarray:
+    """Each rank's target share of the weight (``shares``: positive numbers per rank, e.g.
+    the ranks' speeds; None: equal)."""
+    if shares is None:
+        return np.ones(int(nranks))
+    out = np.asarray(shares, dtype=np.float64).reshape(-1)
+    if out.size != int(nranks) or not np.all(np.isfinite(out)) or np.any(out <= 0.0):
+        raise ValueError(f"shares must be {nranks} positive numbers, got {out.tolist()}")
+    return out
+
+
+def partition_rcb(weights, shape, nranks: int, secondary=None, shares=None) -> np.ndarray:
     """Recursive coordinate bisection of the bucket grid into ``nranks`` parts of equal
-    weight (see the module docstring); returns ``owner[nbuckets]``.
+    weight, or of weights in proportion to ``shares`` (one positive number per rank: a
+    cut of ranks r0 .. r0 + k - 1 at the share of its first k1); see the module
+    docstring; returns ``owner[nbuckets]``.
 
     ``secondary`` (optional, one weight per bucket): a second load to split in the same
     proportion, e.g. the fluid particles, whose kernel phases run between halo exchanges
@@ -79,6 +92,7 @@ def partition_rcb(weights, shape, nranks: int, secondary=None) -> np.ndarray:
     ``SECONDARY_SLACK``, the longest). Without it the axis is the longest."""
     w, shape = _check(weights, shape, nranks)
     w2 = None if secondary is None else _check(secondary, shape, nranks)[0]
+    share = _shares(shares, nranks)
     coords = bucket_coords(shape)
     owner = np.zeros(w.size, dtype=np.int32)
     stack = [(np.arange(w.size, dtype=np.int64), 0, int(nranks))]
@@ -94,6 +108,7 @@ def partition_rcb(weights, shape, nranks: int, secondary=None) -> np.ndarray:
         occupied = c[:, ww > 0]
         extent = occupied.max(axis=1) - occupied.min(axis=1)
         k1 = k // 2
+        frac = float(share[r0:r0 + k1].sum() / share[r0:r0 + k].sum())
         by_length = sorted(range(3), key=lambda a: (-extent[a], a))
         candidates = []
         for axis in by_length if w2 is not None else by_length[:1]:
@@ -102,12 +117,12 @@ def partition_rcb(weights, shape, nranks: int, secondary=None) -> np.ndarray:
             key = (c[axis] * n1 + c[rest[0]]) * n2 + c[rest[1]]
             order = np.argsort(key, kind="stable")
             cum = np.cumsum(ww[order])
-            cut = _nearest_cut(cum, cum[-1] * k1 / k)
+            cut = _nearest_cut(cum, cum[-1] * frac)
             miss = 0.0
             if w2 is not None:
                 s2 = w2[ids][order]
                 total2 = s2.sum()
-                miss = abs(s2[:cut].sum() / total2 - k1 / k) if total2 > 0 else 0.0
+                miss = abs(s2[:cut].sum() / total2 - frac) if total2 > 0 else 0.0
             candidates.append((miss, order, cut))
         best = min(m for m, _, _ in candidates)
         _, order, cut = next(cand for cand in candidates if cand[0] <= best + SECONDARY_SLACK)
@@ -181,10 +196,13 @@ def _curve_order(shape: tuple[int, int, int], curve: str) -> np.ndarray:
     return order
 
 
-def partition_sfc(weights, shape, nranks: int, curve: str = "hilbert") -> np.ndarray:
+def partition_sfc(weights, shape, nranks: int, curve: str = "hilbert",
+                  shares=None) -> np.ndarray:
     """Buckets along a space-filling curve (``"hilbert"`` or ``"morton"``) cut into
-    ``nranks`` contiguous chunks of equal weight; returns ``owner[nbuckets]``."""
+    ``nranks`` contiguous chunks of equal weight, or of weights in proportion to
+    ``shares``; returns ``owner[nbuckets]``."""
     w, shape = _check(weights, shape, nranks)
+    share = np.cumsum(_shares(shares, nranks))
     if curve not in CURVES:
         raise ValueError(f"unknown curve {curve!r}; choose from {sorted(CURVES)}")
     order = _curve_order(tuple(int(s) for s in shape), curve)
@@ -192,8 +210,8 @@ def partition_sfc(weights, shape, nranks: int, curve: str = "hilbert") -> np.nda
     if ws.sum() <= 0.0:
         ws = np.ones_like(ws)
     cum = np.cumsum(ws)
-    cuts = np.array([_nearest_cut(cum, cum[-1] * r / nranks) for r in range(1, nranks)],
-                    dtype=np.int64)
+    cuts = np.array([_nearest_cut(cum, cum[-1] * share[r - 1] / share[-1])
+                     for r in range(1, nranks)], dtype=np.int64)
     cuts = np.maximum.accumulate(cuts) if cuts.size else cuts
     owner = np.empty(w.size, dtype=np.int32)
     owner[order] = np.searchsorted(cuts, np.arange(w.size), side="right").astype(np.int32)
@@ -250,14 +268,17 @@ METHODS: dict[str, Callable[..., np.ndarray]] = {"rcb": partition_rcb, "sfc": pa
 
 
 def partition(weights, shape, nranks: int, method: str = "rcb",
-              secondary=None) -> np.ndarray:
+              secondary=None, shares=None) -> np.ndarray:
     """``owner[nbuckets]`` by the named method (``"rcb"``, ``"sfc"`` or ``"metis"``);
     ``secondary``: the second constraint of :func:`partition_rcb` (the other methods
-    balance ``weights`` only)."""
+    balance ``weights`` only); ``shares``: each rank's target share of the weight (RCB and
+    SFC; METIS gives equal parts)."""
     if method not in METHODS:
         raise ValueError(f"unknown partition method {method!r}; choose from {sorted(METHODS)}")
     if method == "rcb":
-        return partition_rcb(weights, shape, nranks, secondary)
+        return partition_rcb(weights, shape, nranks, secondary, shares)
+    if method == "sfc":
+        return partition_sfc(weights, shape, nranks, shares=shares)
     return METHODS[method](weights, shape, nranks)
 
 
@@ -267,9 +288,12 @@ def loads(weights, owner, nranks: int) -> np.ndarray:
     return np.bincount(np.asarray(owner).reshape(-1), weights=w, minlength=int(nranks))
 
 
-def imbalance(weights, owner, nranks: int) -> float:
-    """Load imbalance ``max/mean - 1`` of a partition (0 for no weight at all)."""
-    load = loads(weights, owner, nranks)
+def imbalance(weights, owner, nranks: int, shares=None) -> float:
+    """Load imbalance ``max/mean - 1`` of a partition (0 for no weight at all); with
+    ``shares``, of each rank's load over its share (its time, for shares that are the
+    ranks' speeds)."""
+    share = _shares(shares, nranks)
+    load = loads(weights, owner, nranks) / (share / share.mean())
     mean = load.sum() / int(nranks)
     return float(load.max() / mean - 1.0) if mean > 0.0 else 0.0
 

@@ -306,6 +306,22 @@ def test_a_slow_ranks_delay_is_booked_as_collectives_not_as_the_waiting_ranks_ke
     assert slow["kernel_s"] >= slow["delay_s"]  # the sleep is in rank 1's kernel phases
 
 
+def test_a_rank_that_stays_slower_gets_less_work_before_particles_move_the_halo_margin():
+    """The seed's trigger on measured loads: rank 1's viscosity, number-density and
+    gradient passes take four times their time; the pair-load calibration sees it, the
+    load check decomposes out of turn, and the repartition gives rank 0 the larger share,
+    1/s_r of the load for rank r (without the check the run keeps its first partition,
+    3380 against 3360 particles: they do not move the halo's margin in these 90 steps)."""
+    result = run_mpi("slow_rank", 2)
+    start, end = result["start"], result["end"]
+    assert end["decompositions"] > start["decompositions"] and end["rebalances"] >= 1
+    fast, slow = end["owned"]
+    scale_fast, scale_slow = result["scales"]
+    assert scale_slow > 1.2 * scale_fast, result["scales"]
+    assert fast > 1.2 * slow, end["owned"]  # measured 1.34-1.45 in six runs
+    assert sum(end["owned"]) == sum(start["owned"])
+
+
 def test_a_rank_without_unknowns_takes_part_in_the_other_ranks_pcg():
     # this rank holds no unknown; the other's sums (b·b, r·r, r·z, d·q) keep the solve going
     from mps_core.parallel.halo import GhostValues

@@ -254,3 +254,24 @@ def test_halo_plan_for_a_new_occupancy_is_the_plan_built_afresh():
                      "ghost_bucket_counts", "send_index", "send_counts", "owner"):
             assert np.array_equal(getattr(moved, name), getattr(fresh, name)), name
         assert moved.matches(owner, counts) and not plan.matches(owner, counts)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("nranks", [2, 3, 4])
+def test_ranks_shares_of_the_weight_follow_their_target_shares(method, nranks):
+    """A rank twice as fast gets twice the weight: with ``shares`` (the ranks' speeds,
+    1/s_r of the measured slowness) each rank's load over its share is balanced within
+    the granularity bound, and equal shares give the plain partition."""
+    shape = SHAPES[0]
+    w = skewed(shape)
+    shares = np.arange(1, nranks + 1, dtype=float)[::-1]  # rank 0 the fastest
+    owner = partition(w, shape, nranks, method, shares=shares)
+    load = np.bincount(owner, weights=w, minlength=nranks)
+    frac = load / load.sum()
+    assert np.allclose(frac, shares / shares.sum(), atol=0.01)
+    assert imbalance(w, owner, nranks, shares) <= balance_bound(w, nranks, method) + 1e-9
+    assert imbalance(w, owner, nranks) > 0.2  # unequal parts by the equal measure
+    assert np.array_equal(partition(w, shape, nranks, method, shares=np.full(nranks, 2.0)),
+                          partition(w, shape, nranks, method))
+    with pytest.raises(ValueError, match="shares"):
+        partition(w, shape, nranks, method, shares=np.zeros(nranks))
