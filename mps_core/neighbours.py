@@ -65,29 +65,6 @@ class BucketGrid:
 
 
 @njit(**PARALLEL)
-def bucket_of(x, lo, side, shape, out):
-    """Bucket index of every particle; returns the number outside the bucket grid
-    (those get the nearest edge bucket)."""
-    n, d = x.shape
-    outside = np.zeros(n, dtype=np.int64)
-    for i in prange(n):
-        idx = 0
-        stride = 1
-        for k in range(d):
-            c = int(math.floor((x[i, k] - lo[k]) / side))
-            if c < 0:
-                c = 0
-                outside[i] = 1
-            elif c >= shape[k]:
-                c = shape[k] - 1
-                outside[i] = 1
-            idx += c * stride
-            stride *= shape[k]
-        out[i] = idx
-    return outside.sum()
-
-
-@njit(**PARALLEL)
 def _bucket_of_window(x, lo, side, shape, first, wshape, out, wout):
     """:func:`bucket_of` into ``out`` (unless it is empty) and the same buckets' ids in the
     window of ``wshape`` buckets from bucket ``first`` into ``wout`` (the window must hold
@@ -118,6 +95,19 @@ def _bucket_of_window(x, lo, side, shape, first, wshape, out, wout):
             out[i] = idx
         wout[i] = widx
     return outside
+
+
+def bucket_of(x: np.ndarray, lo, side: float, shape, out: np.ndarray) -> int:
+    """Bucket index of every particle into ``out``; returns the number outside the bucket
+    grid (those get the nearest edge bucket): :func:`_bucket_of_window` over the whole
+    grid, the one formula of a position's bucket."""
+    shape = np.asarray(shape, dtype=np.int64)
+    if x.shape[0] == 0:
+        return 0
+    return int(_bucket_of_window(np.ascontiguousarray(x, dtype=float),
+                                 np.asarray(lo, dtype=float), float(side), shape,
+                                 np.zeros(3, dtype=np.int64), shape,
+                                 np.zeros(0, dtype=np.int64), out))
 
 
 @njit(**SERIAL)
@@ -158,16 +148,16 @@ def bucket_window(grid: BucketGrid, x: np.ndarray, ids: np.ndarray | None = None
     last = shape - 1  # the whole grid for no positions or a non-finite one
     low, high = np.empty(d), np.empty(d)
     if n and _bounds(x, low, high):
-        lo = np.asarray(grid.lo, dtype=float)
-        for k, (a, b) in enumerate(zip(low, high, strict=True)):
-            first[k], last[k] = (min(max(int(math.floor((v - lo[k]) / grid.side)), 0),
-                                     int(shape[k]) - 1) for v in (a, b))
+        corners = np.empty(2, dtype=np.int64)
+        bucket_of(np.stack([low, high]), grid.lo, grid.side, shape, corners)
+        first[:] = _decompose(corners[0], shape)
+        last[:] = _decompose(corners[1], shape)
     window = grid.window(first, last)
     bucket = np.empty(n if grid_ids else 0, dtype=np.int64)
     if ids is None:
         ids = np.empty(n, dtype=np.int64)
-    # every bucket lies in the window: a coordinate's bucket, the same clamped floor of
-    # the same quotient in the kernel as at the corners, never decreases with it
+    # every bucket lies in the window: a coordinate's bucket (the same kernel at the
+    # corners) never decreases with it
     outside = _bucket_of_window(x, np.asarray(grid.lo, dtype=float), float(grid.side), shape,
                                 first, np.asarray(window.shape, dtype=np.int64), bucket,
                                 ids) if n else 0
