@@ -21,13 +21,13 @@ from mps_core.parallel.comm import get_comm
 from mps_core.parallel.halo import HaloExchanger
 from mps_core.parallel.migrate import (
     Balance,
-    bucket_weights,
     buckets_of,
     migrate,
     particle_weight,
+    partition_owner,
     rebalance,
 )
-from mps_core.parallel.partition import partition
+from mps_core.parallel.ownermap import OwnerMap
 from mps_core.particles import Particles
 
 
@@ -48,7 +48,9 @@ class Decomposition:
         self.threshold = float(threshold)
         self.cost = cost
         self.layers = int(layers)
-        self.owner: np.ndarray | None = None
+        #: the partition (:mod:`~mps_core.parallel.ownermap`): a cut tree for RCB, which
+        #: no rank holds as an array over the grid; an owner array for SFC and METIS
+        self.owner: OwnerMap | None = None
         self.halo = HaloExchanger(grid.shape, self.comm, self.layers)
         self.balance: Balance | None = None
         self.rebalances = 0
@@ -112,14 +114,11 @@ class Decomposition:
             self.halo.drop_ghosts(particles)
         bucket = buckets_of(particles.x, self.grid)
         if self.owner is None:
-            weight = particle_weight(particles, self._cost(particles))
-            weights = bucket_weights(bucket, self.grid.count, weight, self.comm)
             second = self._secondary(particles)
-            if second is not None:
-                second = bucket_weights(bucket, self.grid.count,
-                                        particle_weight(particles, second), self.comm)
-            self.owner = partition(weights, self.grid.shape, int(self.comm.Get_size()),
-                                   self.method, second)
+            self.owner = partition_owner(
+                bucket, self.grid.shape, self.method,
+                particle_weight(particles, self._cost(particles)), self.comm,
+                None if second is None else particle_weight(particles, second))
             bucket = migrate(particles, bucket, self.owner, self.comm)
         else:
             bucket, self.balance = rebalance(particles, bucket, self.owner, self.grid.shape,

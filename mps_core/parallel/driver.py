@@ -63,6 +63,7 @@ from mps_core.neighbours import (
 from mps_core.parallel.comm import allreduce, allreduce_max, allreduce_sum, any_rank, get_comm
 from mps_core.parallel.domain import Decomposition
 from mps_core.parallel.migrate import migrate
+from mps_core.parallel.ownermap import DenseOwner
 from mps_core.parallel.ppe import DistributedSIMPS
 from mps_core.particles import DUMMY, FIELDS, FLUID, KIND_NAMES, WALL, Particles
 from mps_core.schemes import SIMPS, Scheme, StepState, get_scheme
@@ -354,7 +355,7 @@ class ParallelSimulation(StepLoop):
         owner = np.asarray(owner, dtype=np.int32).reshape(-1)
         if owner.size != self.grid.count or owner.min() < 0 or owner.max() >= self.size:
             raise ValueError(f"owner needs {self.grid.count} ranks in [0, {self.size})")
-        self.dec.owner = owner
+        self.dec.owner = DenseOwner(owner)
 
     def _domain(self, particles: Particles) -> tuple[np.ndarray, np.ndarray]:
         """The box of :meth:`Simulation._domain` from the global particle extent (the same

@@ -3,7 +3,7 @@ stencil of one of its own buckets. Bucket side >= search radius, so one bucket l
 every neighbour of an owned particle.
 
 Tables come from buckets, not particles. :class:`HaloPlan` is pure: from the grid shape,
-the owner array and the occupancy of this rank's buckets it lists the buckets each other
+the owner map (:mod:`~mps_core.parallel.ownermap`) and the occupancy of this rank's buckets it lists the buckets each other
 rank needs (its buckets that touch one of theirs) and the buckets this rank receives (the
 same relation seen from the other side, so no bucket lists are exchanged), plus the owned
 particle rows to send. :class:`HaloExchanger` adds what needs communication (the particle
@@ -20,15 +20,14 @@ count of each received bucket, one ``Alltoallv``) and does the exchanges:
 - :meth:`HaloExchanger.exchange_fields`: only the named arrays, in place, for the same
   ghost set (``p`` after the pressure, ``x`` and ``v`` after predictor and corrector).
 
-The plan is rebuilt by :meth:`HaloExchanger.update` only when the owner array or the
-particle count of a bucket changed on some rank (an ``O(nbuckets)`` comparison and one
+The plan is rebuilt by :meth:`HaloExchanger.update` only when the owner map or the
+particle count of a bucket changed on some rank (a comparison over the rank's buckets and one
 one-integer reduction otherwise).
 """
 
 from __future__ import annotations
 
 import time
-import zlib
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -51,6 +50,7 @@ from mps_core.parallel.buffers import (
 )
 from mps_core.parallel.comm import SerialComm, any_rank, get_comm
 from mps_core.parallel.migrate import bucket_gid_sort
+from mps_core.parallel.ownermap import DenseOwner, OwnerMap, as_owner_map
 from mps_core.parallel.partition import stencil_offsets
 from mps_core.particles import FIELDS, Particles, gather_rows, mark_owned, take_rows
 
@@ -71,32 +71,55 @@ def _ranges(start: np.ndarray, length: np.ndarray) -> np.ndarray:
     return first + np.arange(total, dtype=np.int64)
 
 
-def _send_rows(counts: np.ndarray, send_buckets: np.ndarray,
+def _send_rows(counts: np.ndarray, send_pos: np.ndarray,
                send_bucket_counts: np.ndarray, nranks: int) -> tuple[np.ndarray, np.ndarray]:
     """The owned rows to send (grouped by destination) and their number per rank, for
-    owned rows sorted by bucket with ``counts`` particles per bucket."""
+    owned rows sorted by bucket with ``counts`` particles in each owned bucket and the
+    buckets to send at ``send_pos`` among the owned ones."""
     first = np.zeros(counts.size, dtype=np.int64)  # row of the first particle of each bucket
     np.cumsum(counts[:-1], out=first[1:])
-    send_index = _ranges(first[send_buckets], counts[send_buckets])
+    send_index = _ranges(first[send_pos], counts[send_pos])
     dest = np.repeat(np.arange(nranks), send_bucket_counts)
-    send_counts = np.bincount(dest, weights=counts[send_buckets],
+    send_counts = np.bincount(dest, weights=counts[send_pos],
                               minlength=nranks).astype(np.int64)
     return send_index, send_counts
+
+
+def _local_counts(counts, mine: np.ndarray, nbuckets: int) -> np.ndarray:
+    """Particles per owned bucket, from counts over the grid or over the owned buckets."""
+    counts = np.asarray(counts, dtype=np.int64).reshape(-1)
+    if counts.size == nbuckets:
+        return counts[mine]
+    if counts.size == mine.size:
+        return counts
+    raise ValueError(f"{counts.size} bucket counts for {mine.size} owned buckets of "
+                     f"{nbuckets}")
+
+
+def _is_member(sorted_ids: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """Whether each of ``ids`` is in the ascending ``sorted_ids``."""
+    if sorted_ids.size == 0:
+        return np.zeros(ids.size, dtype=bool)
+    pos = np.minimum(np.searchsorted(sorted_ids, ids), sorted_ids.size - 1)
+    return sorted_ids[pos] == ids
 
 
 @dataclass
 class HaloPlan:
     """Bucket tables of one rank's halo (pure; see the module docstring).
 
-    ``send_buckets`` are grouped by destination rank (``send_bucket_counts[r]`` of them for
-    rank r, ascending), ``ghost_buckets`` by source rank; ``send_index`` are the owned rows
-    to send, grouped by destination, ``send_counts[r]`` of them for rank r.
+    ``owner`` is an owner map (:mod:`~mps_core.parallel.ownermap`), ``mine`` the rank's
+    buckets (ascending) and ``counts`` the particles in each of them. ``send_buckets`` are
+    grouped by destination rank (``send_bucket_counts[r]`` of them for rank r,
+    ascending), ``ghost_buckets`` by source rank; ``send_index`` are the owned rows to
+    send, grouped by destination, ``send_counts[r]`` of them for rank r.
     """
 
     shape: np.ndarray
-    owner: np.ndarray
+    owner: OwnerMap
     rank: int
     nranks: int
+    mine: np.ndarray
     counts: np.ndarray
     send_buckets: np.ndarray
     send_bucket_counts: np.ndarray
@@ -104,24 +127,29 @@ class HaloPlan:
     ghost_bucket_counts: np.ndarray
     send_index: np.ndarray
     send_counts: np.ndarray
+    send_pos: np.ndarray
     layers: int = 1
 
     @classmethod
-    def build(cls, shape, owner: np.ndarray, rank: int, nranks: int,
+    def build(cls, shape, owner, rank: int, nranks: int,
               counts: np.ndarray, layers: int = 1) -> HaloPlan:
-        """Tables from the grid ``shape``, ``owner[nbuckets]`` and the particle count of
-        every bucket owned by ``rank`` (``counts[nbuckets]``; other entries ignored).
-        ``layers``: the halo's depth in buckets (1: the buckets that touch one of this
-        rank's; 2 adds the next layer, see :class:`~mps_core.parallel.domain.Decomposition`)."""
+        """Tables from the grid ``shape``, the owner map (or array ``owner[nbuckets]``)
+        and the particle count of the buckets owned by ``rank`` (``counts`` over the grid,
+        other entries ignored, or over the rank's buckets). ``layers``: the halo's depth
+        in buckets (1: the buckets that touch one of this rank's; 2 adds the next layer,
+        see :class:`~mps_core.parallel.domain.Decomposition`). Only the buckets next to
+        this rank's need the owner map: the work and memory follow the rank's buckets,
+        not the grid."""
         shape = np.asarray(shape, dtype=np.int64)
-        owner = np.array(owner, dtype=np.int32).reshape(-1)
+        owner = as_owner_map(owner)
         nb = int(np.prod(shape))
-        if owner.size != nb:
-            raise ValueError(f"owner has {owner.size} entries for {nb} buckets")
-        if owner.size and (owner.min() < 0 or owner.max() >= nranks):
+        if owner.nbuckets != nb:
+            raise ValueError(f"owner has {owner.nbuckets} entries for {nb} buckets")
+        if isinstance(owner, DenseOwner) and owner.owner.size and (
+                owner.owner.min() < 0 or owner.owner.max() >= nranks):
             raise ValueError(f"owner ranks must lie in [0, {nranks})")
-        mine = np.flatnonzero(owner == rank)
-        counts = np.where(owner == rank, np.asarray(counts, dtype=np.int64).reshape(-1), 0)
+        mine = owner.owned_buckets(rank)
+        counts = _local_counts(counts, mine, nb)
         nx, ny = int(shape[0]), int(shape[1])
         bx, by, bz = mine % nx, (mine // nx) % ny, mine // (nx * ny)
         send_keys, recv_keys = [], []
@@ -130,31 +158,30 @@ class HaloPlan:
             ok = ((cx >= 0) & (cx < nx) & (cy >= 0) & (cy < ny) & (cz >= 0)
                   & (cz < shape[2]))
             nbr = cx[ok] + nx * (cy[ok] + ny * cz[ok])
-            other = owner[nbr].astype(np.int64)
-            cross = other != rank
-            send_keys.append(other[cross] * nb + mine[ok][cross])
-            recv_keys.append(other[cross] * nb + nbr[cross])
+            cross = ~_is_member(mine, nbr)
+            other = owner.owner_of(nbr[cross]).astype(np.int64)
+            send_keys.append(other * nb + mine[ok][cross])
+            recv_keys.append(other * nb + nbr[cross])
         empty = [np.zeros(0, dtype=np.int64)]
         send_buckets, send_bucket_counts = _group(np.concatenate(send_keys + empty), nb,
                                                   nranks)
         ghost_buckets, ghost_bucket_counts = _group(np.concatenate(recv_keys + empty), nb,
                                                     nranks)
-        send_index, send_counts = _send_rows(counts, send_buckets, send_bucket_counts,
-                                             nranks)
+        send_pos = np.searchsorted(mine, send_buckets)
+        send_index, send_counts = _send_rows(counts, send_pos, send_bucket_counts, nranks)
         return cls(shape=shape, owner=owner, rank=int(rank), nranks=int(nranks),
-                   counts=counts, send_buckets=send_buckets,
+                   mine=mine, counts=counts, send_buckets=send_buckets,
                    send_bucket_counts=send_bucket_counts, ghost_buckets=ghost_buckets,
                    ghost_bucket_counts=ghost_bucket_counts, send_index=send_index,
-                   send_counts=send_counts, layers=int(layers))
+                   send_counts=send_counts, send_pos=send_pos, layers=int(layers))
 
     def with_counts(self, counts: np.ndarray) -> HaloPlan:
-        """The plan for a new occupancy under the same owner array: the bucket tables
-        depend on the owner array alone, only the rows to send on the counts (a full
+        """The plan for a new occupancy under the same owner map: the bucket tables
+        depend on the owners alone, only the rows to send on the counts (a full
         :meth:`build` loops over the 26 neighbours of every owned bucket: 20 ms per
         rebuild for 65 k particles on one rank)."""
-        counts = np.where(self.owner == self.rank, np.asarray(counts, dtype=np.int64)
-                          .reshape(-1), 0)
-        send_index, send_counts = _send_rows(counts, self.send_buckets,
+        counts = _local_counts(counts, self.mine, int(np.prod(self.shape)))
+        send_index, send_counts = _send_rows(counts, self.send_pos,
                                              self.send_bucket_counts, self.nranks)
         return replace(self, counts=counts, send_index=send_index, send_counts=send_counts)
 
@@ -162,24 +189,25 @@ class HaloPlan:
     def n_owned(self) -> int:
         return int(self.counts.sum())
 
-    def matches(self, owner: np.ndarray, counts: np.ndarray) -> bool:
-        """True when the plan still holds for this owner array and occupancy."""
-        owner = np.asarray(owner).reshape(-1)
-        counts = np.asarray(counts).reshape(-1)
-        if owner.shape != self.owner.shape or not np.array_equal(owner, self.owner):
+    def matches(self, owner, counts: np.ndarray) -> bool:
+        """True when the plan still holds for this owner map and occupancy (``counts``
+        over the grid or over the rank's buckets)."""
+        if owner is not self.owner and not as_owner_map(owner) == self.owner:
             return False
-        return bool(np.array_equal(np.where(self.owner == self.rank, counts, 0), self.counts))
+        local = _local_counts(counts, self.mine, int(np.prod(self.shape)))
+        return bool(np.array_equal(local, self.counts))
 
 
-def owner_checksum(owner: np.ndarray) -> int:
-    """CRC of an owner array (ranks compare it: every rank must use the same partition)."""
-    return zlib.crc32(np.ascontiguousarray(owner, dtype=np.int32).tobytes())
+def owner_checksum(owner) -> int:
+    """CRC of an owner map or array (ranks compare it: every rank must use the same
+    partition)."""
+    return as_owner_map(owner).checksum()
 
 
 class HaloExchanger:
     """Halo exchange of a rank's local particles over a communicator (collective calls).
 
-    Call :meth:`update` with the owner array and the (ascending) bucket of each owned
+    Call :meth:`update` with the owner map and the (ascending) bucket of each owned
     particle after every migration, then :meth:`exchange` once, then
     :meth:`exchange_fields` as often as the step needs. The exchanger follows the local
     rows: reorder the local array only through :meth:`permute` or :meth:`sort_local`
@@ -237,20 +265,23 @@ class HaloExchanger:
         mask[self.ghost_rows] = False
         return mask
 
-    def update(self, owner: np.ndarray, bucket: np.ndarray) -> bool:
+    def update(self, owner, bucket: np.ndarray) -> bool:
         """Set the local array to the owned particles, whose buckets ``bucket`` must be
-        ascending, and rebuild the plan if the owner array or any rank's bucket occupancy
-        changed (collective). Returns whether the plan was rebuilt."""
-        owner = np.asarray(owner).reshape(-1)
+        ascending, and rebuild the plan if the owner map (or array) or any rank's bucket
+        occupancy changed (collective). Returns whether the plan was rebuilt."""
+        owner = as_owner_map(owner)
         bucket = np.asarray(bucket, dtype=np.int64).reshape(-1)
-        if owner.size != self.nbuckets:
-            raise ValueError(f"owner has {owner.size} entries for {self.nbuckets} buckets")
+        if owner.nbuckets != self.nbuckets:
+            raise ValueError(f"owner has {owner.nbuckets} entries for {self.nbuckets} "
+                             "buckets")
         if bucket.size and np.any(np.diff(bucket) < 0):
             raise ValueError("owned particles must be sorted by bucket before the halo plan")
-        if bucket.size and np.any(owner[bucket] != self.rank):
+        mine = owner.owned_buckets(self.rank)
+        if bucket.size and not np.all(_is_member(mine, bucket)):
             raise ValueError(f"rank {self.rank} holds particles of buckets it does not own: "
                              "migrate them first")
-        counts = np.bincount(bucket, minlength=self.nbuckets).astype(np.int64)
+        counts = np.bincount(np.searchsorted(mine, bucket),
+                             minlength=mine.size).astype(np.int64)
         changed = self.plan is None or not self.plan.matches(owner, counts)
         rebuilt = any_rank(changed, self.comm)
         if rebuilt:
@@ -261,18 +292,18 @@ class HaloExchanger:
         self._subset = None
         return rebuilt
 
-    def _rebuild(self, owner: np.ndarray, counts: np.ndarray) -> None:
-        if self.plan is not None and np.array_equal(owner, self.plan.owner):
+    def _rebuild(self, owner: OwnerMap, counts: np.ndarray) -> None:
+        if self.plan is not None and owner == self.plan.owner:
             plan = self.plan.with_counts(counts)  # (every rank decides alike: any_rank)
         else:
-            sums = self.comm.allgather(owner_checksum(owner))
+            sums = self.comm.allgather(owner.checksum())
             if len(set(sums)) != 1:
-                raise ValueError("ranks hold different owner arrays (partition must be "
+                raise ValueError("ranks hold different owner maps (partition must be "
                                  "computed from the same weights on every rank)")
             plan = HaloPlan.build(self.shape, owner, self.rank, self.size, counts,
                                   self.layers)
         # particle count of every ghost bucket, from its owner (same bucket order both sides)
-        sizes = np.ascontiguousarray(plan.counts[plan.send_buckets], dtype=np.int64)
+        sizes = np.ascontiguousarray(plan.counts[plan.send_pos], dtype=np.int64)
         self.ghost_bucket_sizes = alltoallv_rows(
             self.comm, sizes.view(np.uint8).reshape(-1, 8), plan.send_bucket_counts,
             plan.ghost_bucket_counts, 8).reshape(-1).view(np.int64)

@@ -8,8 +8,12 @@ neighbour sums run in the same order on any number of ranks.
 
 :func:`rebalance` measures the load of each rank (particles, or an integer cost per
 particle) with one reduction of ``nranks`` numbers; when the most loaded rank exceeds the
-mean by more than ``threshold`` it reduces the bucket weights over ranks (integers, so
-every rank gets the same sums and computes the same partition), repartitions, and migrates.
+mean by more than ``threshold`` it repartitions (:func:`partition_owner`) and migrates.
+Every rank gets the same integer sums, so every rank computes the same partition: RCB
+(the default) from histograms of its particles' weights reduced over ranks, as a cut tree
+(:func:`~mps_core.parallel.ownermap.rcb_tree`, no array over the grid); SFC and METIS from
+the bucket weights reduced over ranks (an ``Allreduce`` of ``nbuckets`` integers) into a
+global owner array.
 """
 
 from __future__ import annotations
@@ -32,7 +36,14 @@ from mps_core.parallel.buffers import (
     unpack,
 )
 from mps_core.parallel.comm import allreduce_sum, get_comm
-from mps_core.parallel.partition import imbalance, partition
+from mps_core.parallel.ownermap import (
+    DenseOwner,
+    OwnerMap,
+    as_owner_map,
+    bucket_xyz,
+    rcb_tree,
+)
+from mps_core.parallel.partition import partition
 from mps_core.particles import FIELDS, Particles, mark_owned, take_rows
 
 _BUCKET = "__bucket__"  # the bucket id travels with the particle row
@@ -76,9 +87,10 @@ def sort_by_bucket(particles: Particles, bucket: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(bucket[order])
 
 
-def migrate(particles: Particles, bucket: np.ndarray, owner: np.ndarray,
+def migrate(particles: Particles, bucket: np.ndarray, owner,
             comm=None) -> np.ndarray:
-    """Send each particle to ``owner[bucket]`` (collective; ``particles`` holds owned rows
+    """Send each particle to the owner of its bucket under ``owner`` (an owner map or an
+    array ``owner[nbuckets]``; collective; ``particles`` holds owned rows
     only, no ghosts, and is changed in place). Returns the bucket of each particle now
     held, which are sorted by (bucket, gid)."""
     comm = get_comm(comm)
@@ -92,7 +104,7 @@ def migrate(particles: Particles, bucket: np.ndarray, owner: np.ndarray,
     layout = agree_layout(comm, layout_of(arrays), particles.size)
     if particles.size == 0 and layout_of(arrays) != layout:
         arrays = empty_like_layout(layout)  # an empty rank takes the others' arrays
-    dest = np.asarray(owner)[bucket].astype(np.int64)
+    dest = as_owner_map(owner).owner_of(bucket).astype(np.int64)
     move = np.flatnonzero(dest != rank)
     move = move[np.argsort(dest[move], kind="stable")]
     keep = np.flatnonzero(dest == rank)
@@ -131,27 +143,55 @@ def bucket_weights(bucket: np.ndarray, nbuckets: int, weight: np.ndarray | None 
     return allreduce_sum(np.rint(local).astype(np.int64), comm)
 
 
-def rank_loads(bucket: np.ndarray, owner: np.ndarray, weight: np.ndarray | None = None,
+def rank_loads(bucket: np.ndarray, owner, weight: np.ndarray | None = None,
                comm=None) -> np.ndarray:
-    """Load of each rank under ``owner`` (int64, one ``Allreduce`` of ``nranks`` numbers)."""
+    """Load of each rank under ``owner`` (an owner map or array; int64, one ``Allreduce``
+    of ``nranks`` numbers)."""
     comm = get_comm(comm)
-    dest = np.asarray(owner)[np.asarray(bucket, dtype=np.int64)]
+    dest = as_owner_map(owner).owner_of(np.asarray(bucket, dtype=np.int64))
     local = np.bincount(dest, weights=weight, minlength=int(comm.Get_size()))
     return allreduce_sum(np.rint(local).astype(np.int64), comm)
 
 
+def partition_owner(bucket: np.ndarray, shape, method: str = "rcb",
+                    weight: np.ndarray | None = None, comm=None,
+                    secondary: np.ndarray | None = None, shares=None) -> OwnerMap:
+    """A partition of the bucket grid from the particles every rank holds (collective):
+    ``bucket`` and integer ``weight`` per local particle (None: 1 each), ``secondary`` a
+    second integer load per particle, ``shares`` each rank's target share. RCB gives a
+    :class:`~mps_core.parallel.ownermap.CutTree` built from histograms reduced over ranks;
+    SFC and METIS reduce the bucket weights over the grid and give a
+    :class:`~mps_core.parallel.ownermap.DenseOwner`. Both equal
+    :func:`~mps_core.parallel.partition.partition` of the summed bucket weights."""
+    comm = get_comm(comm)
+    size = int(comm.Get_size())
+    bucket = np.asarray(bucket, dtype=np.int64).reshape(-1)
+    shape = np.asarray(shape, dtype=np.int64)
+    if method == "rcb":
+        return rcb_tree(bucket_xyz(bucket, shape), np.ones(bucket.size) if weight is None
+                        else weight, shape, size, comm, secondary, shares)
+    nb = int(np.prod(shape))
+    weights = bucket_weights(bucket, nb, weight, comm)
+    second = None if secondary is None else bucket_weights(bucket, nb, secondary, comm)
+    return DenseOwner(partition(weights, shape, size, method, second, shares))
+
+
+def _imbalance(load: np.ndarray) -> float:
+    return float(load.max() / load.mean() - 1.0) if load.sum() > 0 else 0.0
+
+
 @dataclass
 class Balance:
-    """Outcome of :func:`rebalance`: the owner array in force and what happened."""
+    """Outcome of :func:`rebalance`: the owner map in force and what happened."""
 
-    owner: np.ndarray
+    owner: OwnerMap
     imbalance_before: float
     imbalance: float
     repartitioned: bool
     moved: int  # particles that changed rank (all ranks)
 
 
-def rebalance(particles: Particles, bucket: np.ndarray, owner: np.ndarray, shape,
+def rebalance(particles: Particles, bucket: np.ndarray, owner, shape,
               threshold: float = 0.05, method: str = "rcb", cost: np.ndarray | None = None,
               comm=None, force: bool = False, secondary: np.ndarray | None = None,
               scales: np.ndarray | None = None) -> tuple[np.ndarray, Balance]:
@@ -164,29 +204,27 @@ def rebalance(particles: Particles, bucket: np.ndarray, owner: np.ndarray, shape
     :class:`~mps_core.parallel.driver.PairLoad` measures it; None: all 1); the loads
     compared are then the ranks' times, load x scale, and the new partition gives rank r
     the share 1/scale_r of the weight, which balances them wherever its particles come
-    from. Returns the sorted buckets of the particles now held and a :class:`Balance`
-    with the owner array to use from now on."""
+    from. ``owner``: the owner map (or array) in force. Returns the sorted buckets of the
+    particles now held and a :class:`Balance` with the owner map to use from now on."""
     comm = get_comm(comm)
     size = int(comm.Get_size())
     bucket = np.asarray(bucket, dtype=np.int64).reshape(-1)
     weight = particle_weight(particles, cost)
-    nb = int(np.prod(np.asarray(shape)))
+    owner = as_owner_map(owner)
     scale = np.ones(size) if scales is None else np.asarray(scales, dtype=np.float64)
     shares = None if scales is None else 1.0 / scale
-    load = rank_loads(bucket, owner, weight, comm).astype(np.float64) * scale
-    before = float(load.max() / load.mean() - 1.0) if load.sum() > 0 else 0.0
-    new_owner, after, changed = np.asarray(owner, dtype=np.int32), before, False
+    before = _imbalance(rank_loads(bucket, owner, weight, comm).astype(np.float64) * scale)
+    new_owner, after, changed = owner, before, False
     if before > threshold or force:
-        weights = bucket_weights(bucket, nb, weight, comm)
-        second = None if secondary is None else \
-            bucket_weights(bucket, nb, particle_weight(particles, secondary), comm)
-        candidate = partition(weights, shape, size, method, second, shares)
-        cand_imb = imbalance(weights, candidate, size, shares)
+        second = None if secondary is None else particle_weight(particles, secondary)
+        candidate = partition_owner(bucket, shape, method, weight, comm, second, shares)
+        # each rank's load over its share: its time when the shares are its speeds
+        load = rank_loads(bucket, candidate, weight, comm).astype(np.float64)
+        cand_imb = _imbalance(load * scale)
         gain = before - cand_imb
-        if (gain > 0.25 * threshold or (force and gain > 0)) and \
-                not np.array_equal(candidate, new_owner):
+        if (gain > 0.25 * threshold or (force and gain > 0)) and not candidate == new_owner:
             new_owner, after, changed = candidate, cand_imb, True
-    leaving = np.count_nonzero(new_owner[bucket] != comm.Get_rank())
+    leaving = np.count_nonzero(new_owner.owner_of(bucket) != comm.Get_rank())
     moved = int(allreduce_sum(np.array([leaving], dtype=np.int64), comm)[0])
     sorted_bucket = migrate(particles, bucket, new_owner, comm)
     return sorted_bucket, Balance(owner=new_owner, imbalance_before=before, imbalance=after,

@@ -89,46 +89,16 @@ def partition_rcb(weights, shape, nranks: int, secondary=None, shares=None) -> n
     and so must be balanced on their own (a two-constraint partition, as ParMETIS's
     ``ncon = 2``). Every cut still splits ``weights`` at ``k1/k``; of the three axes the
     one whose cut splits ``secondary`` nearest ``k1/k`` is taken (within
-    ``SECONDARY_SLACK``, the longest). Without it the axis is the longest."""
+    ``SECONDARY_SLACK``, the longest). Without it the axis is the longest. The cuts come
+    from :func:`~mps_core.parallel.ownermap.rcb_tree`, which a decomposition calls on the
+    particles across ranks without this global array."""
+    from mps_core.parallel.comm import SerialComm
+    from mps_core.parallel.ownermap import rcb_tree
+
     w, shape = _check(weights, shape, nranks)
     w2 = None if secondary is None else _check(secondary, shape, nranks)[0]
-    share = _shares(shares, nranks)
-    coords = bucket_coords(shape)
-    owner = np.zeros(w.size, dtype=np.int32)
-    stack = [(np.arange(w.size, dtype=np.int64), 0, int(nranks))]
-    while stack:
-        ids, r0, k = stack.pop()
-        if k == 1 or ids.size == 0:
-            owner[ids] = r0
-            continue
-        ww = w[ids]
-        if ww.sum() <= 0.0:
-            ww = np.ones_like(ww)  # nothing to balance: split the buckets evenly
-        c = coords[:, ids]
-        occupied = c[:, ww > 0]
-        extent = occupied.max(axis=1) - occupied.min(axis=1)
-        k1 = k // 2
-        frac = float(share[r0:r0 + k1].sum() / share[r0:r0 + k].sum())
-        by_length = sorted(range(3), key=lambda a: (-extent[a], a))
-        candidates = []
-        for axis in by_length if w2 is not None else by_length[:1]:
-            rest = sorted((a for a in range(3) if a != axis), key=lambda a: (-extent[a], a))
-            n1, n2 = int(shape[rest[0]]), int(shape[rest[1]])
-            key = (c[axis] * n1 + c[rest[0]]) * n2 + c[rest[1]]
-            order = np.argsort(key, kind="stable")
-            cum = np.cumsum(ww[order])
-            cut = _nearest_cut(cum, cum[-1] * frac)
-            miss = 0.0
-            if w2 is not None:
-                s2 = w2[ids][order]
-                total2 = s2.sum()
-                miss = abs(s2[:cut].sum() / total2 - frac) if total2 > 0 else 0.0
-            candidates.append((miss, order, cut))
-        best = min(m for m, _, _ in candidates)
-        _, order, cut = next(cand for cand in candidates if cand[0] <= best + SECONDARY_SLACK)
-        stack.append((ids[order[cut:]], r0 + k1, k - k1))
-        stack.append((ids[order[:cut]], r0, k1))
-    return owner
+    tree = rcb_tree(bucket_coords(shape), w, shape, nranks, SerialComm(), w2, shares)
+    return tree.dense()
 
 
 def _active_axes(shape) -> list[int]:

@@ -183,6 +183,17 @@ def test_rebalance_brings_a_skewed_start_within_the_threshold_or_granularity_bou
 
 
 @pytest.mark.parametrize("nprocs", RANKS)
+def test_a_cut_tree_from_each_ranks_particles_equals_the_serial_rcb_of_the_summed_weights(
+        nprocs):
+    # the repartition builds RCB from histograms reduced over ranks, no array over the grid
+    result = run_mpi("rebalance", nprocs)
+    skewed = {k: v for k, v in result.items() if k.endswith("rcb_skewed_start")}
+    assert len(skewed) == 2
+    for name, case in skewed.items():
+        assert case["same_as_serial"], name
+
+
+@pytest.mark.parametrize("nprocs", RANKS)
 def test_rebalance_leaves_a_balanced_partition_alone(nprocs):
     check(run_mpi("rebalance", nprocs), "balanced_left_alone")
 

@@ -180,7 +180,7 @@ def run_case(comm, rank, x, grid, owner, serial):
     same = not ex.update(owner, b)
     keep = np.ones(n, bool)
     removed = np.zeros(0, np.int64)
-    sent = ex.plan.send_buckets[ex.plan.counts[ex.plan.send_buckets] > 0]
+    sent = ex.plan.send_buckets[ex.plan.counts[ex.plan.send_pos] > 0]
     if rank == 0 and sent.size:
         gone = b == sent[0]
         keep &= ~gone

@@ -15,6 +15,7 @@ from mps_core.parallel import (
     bucket_weights,
     buckets_of,
     imbalance,
+    partition,
     partition_sfc,
     rank_loads,
     rebalance,
@@ -44,12 +45,15 @@ def skewed_start(comm, rank, method, dim):
         "imbalance_after": bal.imbalance,
         "bound": max(THRESHOLD, balance_bound(weights, size, method)),
         "measured_after": float(load.max() / load.mean() - 1.0),
-        "imbalance_of_owner": imbalance(weights, bal.owner, size),
+        "imbalance_of_owner": imbalance(weights, bal.owner.dense(), size),
+        # the cut tree built from each rank's particles equals the serial RCB of the sums
+        "same_as_serial": bool(method != "rcb" or np.array_equal(
+            bal.owner.dense(), partition(weights, grid.shape, size, method))),
         "repartitioned": bal.repartitioned,
         "moved": bal.moved,
         "conserved": conserved(comm, p, x.shape[0]),
         "every_particle_on_its_owner": all_true(
-            comm, bool(np.all(bal.owner[buckets_of(p.x, grid)] == rank))
+            comm, bool(np.all(bal.owner.owner_of(buckets_of(p.x, grid)) == rank))
             and np.array_equal(bucket, buckets_of(p.x, grid))),
     }
     # already balanced: nothing is repartitioned or moved
@@ -94,7 +98,7 @@ def cycle(comm, rank, dim):
         dec.rebuild(p, sort=k % 2 == 1)  # appended ghosts, then interleaved by bucket
         own = dec.owned
         ok = ok and ghosts_right(comm, p, own) and p.size == dec.n_owned + dec.n_ghost
-        ok = ok and bool(np.all(dec.owner[dec.bucket[own]] == rank))
+        ok = ok and bool(np.all(dec.owner.owner_of(dec.bucket[own]) == rank))
         for _ in range(3):  # substeps between rebuilds: owners move, ghosts refreshed
             p.v[own] = 0.5 * (0.05 - p.x[own])  # drift towards the corner: load piles up
             p.x[own] += 0.1 * p.v[own]
