@@ -3,11 +3,12 @@ stencil of one of its own buckets. Bucket side >= search radius, so one bucket l
 every neighbour of an owned particle.
 
 Tables come from buckets, not particles. :class:`HaloPlan` is pure: from the grid shape,
-the owner map (:mod:`~mps_core.parallel.ownermap`) and the occupancy of this rank's buckets it lists the buckets each other
-rank needs (its buckets that touch one of theirs) and the buckets this rank receives (the
-same relation seen from the other side, so no bucket lists are exchanged), plus the owned
-particle rows to send. :class:`HaloExchanger` adds what needs communication (the particle
-count of each received bucket, one ``Alltoallv``) and does the exchanges:
+the owner map (:mod:`~mps_core.parallel.ownermap`) and the occupancy of this rank's
+buckets it lists the buckets each other rank needs (its buckets that touch one of theirs)
+and the buckets this rank receives (the same relation seen from the other side, so no
+bucket lists are exchanged), plus the owned particle rows to send.
+:class:`HaloExchanger` adds what needs communication (the particle count of each
+received bucket, one ``Alltoallv``) and does the exchanges:
 
 - :meth:`HaloExchanger.exchange`: every field and extra of the halo particles, appended
   after the owned ones (ghost kind and gid kept). Local layout:
@@ -21,8 +22,8 @@ count of each received bucket, one ``Alltoallv``) and does the exchanges:
   ghost set (``p`` after the pressure, ``x`` and ``v`` after predictor and corrector).
 
 The plan is rebuilt by :meth:`HaloExchanger.update` only when the owner map or the
-particle count of a bucket changed on some rank (a comparison over the rank's buckets and one
-one-integer reduction otherwise).
+particle count of a bucket changed on some rank (a comparison over the rank's buckets
+and one one-integer reduction otherwise).
 """
 
 from __future__ import annotations
