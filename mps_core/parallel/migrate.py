@@ -104,7 +104,7 @@ def migrate(particles: Particles, bucket: np.ndarray, owner,
     layout = agree_layout(comm, layout_of(arrays), particles.size)
     if particles.size == 0 and layout_of(arrays) != layout:
         arrays = empty_like_layout(layout)  # an empty rank takes the others' arrays
-    dest = as_owner_map(owner).owner_of(bucket).astype(np.int64)
+    dest = as_owner_map(owner).owner_of(bucket, rank).astype(np.int64)
     move = np.flatnonzero(dest != rank)
     move = move[np.argsort(dest[move], kind="stable")]
     keep = np.flatnonzero(dest == rank)
@@ -148,7 +148,8 @@ def rank_loads(bucket: np.ndarray, owner, weight: np.ndarray | None = None,
     """Load of each rank under ``owner`` (an owner map or array; int64, one ``Allreduce``
     of ``nranks`` numbers)."""
     comm = get_comm(comm)
-    dest = as_owner_map(owner).owner_of(np.asarray(bucket, dtype=np.int64))
+    dest = as_owner_map(owner).owner_of(np.asarray(bucket, dtype=np.int64),
+                                        int(comm.Get_rank()))
     local = np.bincount(dest, weights=weight, minlength=int(comm.Get_size()))
     return allreduce_sum(np.rint(local).astype(np.int64), comm)
 
@@ -167,9 +168,12 @@ def partition_owner(bucket: np.ndarray, shape, method: str = "rcb",
     size = int(comm.Get_size())
     bucket = np.asarray(bucket, dtype=np.int64).reshape(-1)
     shape = np.asarray(shape, dtype=np.int64)
-    if method == "rcb":
-        return rcb_tree(bucket_xyz(bucket, shape), np.ones(bucket.size) if weight is None
-                        else weight, shape, size, comm, secondary, shares)
+    if method == "rcb":  # one item per occupied bucket: the tree from the bucket sums
+        occupied, inverse = np.unique(bucket, return_inverse=True)
+        w = np.bincount(inverse, weights=weight, minlength=occupied.size)
+        w2 = None if secondary is None else np.bincount(inverse, weights=secondary,
+                                                        minlength=occupied.size)
+        return rcb_tree(bucket_xyz(occupied, shape), w, shape, size, comm, w2, shares)
     nb = int(np.prod(shape))
     weights = bucket_weights(bucket, nb, weight, comm)
     second = None if secondary is None else bucket_weights(bucket, nb, secondary, comm)
@@ -224,7 +228,8 @@ def rebalance(particles: Particles, bucket: np.ndarray, owner, shape,
         gain = before - cand_imb
         if (gain > 0.25 * threshold or (force and gain > 0)) and not candidate == new_owner:
             new_owner, after, changed = candidate, cand_imb, True
-    leaving = np.count_nonzero(new_owner.owner_of(bucket) != comm.Get_rank())
+    leaving = np.count_nonzero(new_owner.owner_of(bucket, int(comm.Get_rank()))
+                               != comm.Get_rank())
     moved = int(allreduce_sum(np.array([leaving], dtype=np.int64), comm)[0])
     sorted_bucket = migrate(particles, bucket, new_owner, comm)
     return sorted_bucket, Balance(owner=new_owner, imbalance_before=before, imbalance=after,

@@ -67,8 +67,8 @@ class DenseOwner:
     def nbuckets(self) -> int:
         return int(self.owner.size)
 
-    def owner_of(self, buckets: np.ndarray) -> np.ndarray:
-        """Rank of each of ``buckets``."""
+    def owner_of(self, buckets: np.ndarray, rank: int | None = None) -> np.ndarray:
+        """Rank of each of ``buckets`` (``rank``: unused, as :meth:`CutTree.owner_of`)."""
         return self.owner[np.asarray(buckets, dtype=np.int64)]
 
     def owned_buckets(self, rank: int) -> np.ndarray:
@@ -114,26 +114,52 @@ class CutTree:
     def nbuckets(self) -> int:
         return int(np.prod(self.shape))
 
-    def owner_of(self, buckets: np.ndarray) -> np.ndarray:
-        """Rank of each of ``buckets``: a descent of ``ceil(log2 nranks)`` levels."""
+    def owner_of(self, buckets: np.ndarray, rank: int | None = None) -> np.ndarray:
+        """Rank of each of ``buckets``: a descent of ``ceil(log2 nranks)`` levels; with
+        ``rank`` (the caller's), its own buckets are found first from a mask over its box
+        (most of a rank's particles stay in its buckets between decompositions)."""
         b = np.asarray(buckets, dtype=np.int64).reshape(-1)
         out = np.zeros(b.size, dtype=np.int32)
         if self.threshold.size == 0 or b.size == 0:
             return out
         c = bucket_xyz(b, self.shape)
-        node = np.zeros(b.size, dtype=np.int64)
         live = np.arange(b.size)
+        if rank is not None:
+            mask, lo, ext = self._box_mask(int(rank))
+            d = c - lo[:, None]
+            idx = np.flatnonzero(np.all((d >= 0) & (d < ext[:, None]), axis=0))
+            hit = idx[mask[(d[2, idx] * ext[1] + d[1, idx]) * ext[0] + d[0, idx]]]
+            out[hit] = rank
+            rest = np.ones(b.size, dtype=bool)
+            rest[hit] = False
+            live = np.flatnonzero(rest)
+        flat, m = c.reshape(-1), b.size
+        node = np.zeros(b.size, dtype=np.int64)
         while live.size:
             nd = node[live]
-            p = self.perm[nd]
-            key = ((c[p[:, 0], live] * self.shape[p[:, 1]] + c[p[:, 1], live])
-                   * self.shape[p[:, 2]] + c[p[:, 2], live])
-            nxt = self.child[nd, (key >= self.threshold[nd]).astype(np.int64)]
+            p0, p1, p2 = (self.perm[:, a][nd] for a in range(3))
+            key = ((flat[p0 * m + live] * self.shape[p1] + flat[p1 * m + live])
+                   * self.shape[p2] + flat[p2 * m + live])
+            nxt = np.where(key >= self.threshold[nd], self.child[:, 1][nd],
+                           self.child[:, 0][nd])
             leaf = nxt < 0
             out[live[leaf]] = -1 - nxt[leaf]
             node[live[~leaf]] = nxt[~leaf]
             live = live[~leaf]
         return out
+
+    def _box_mask(self, rank: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Flags over ``rank``'s box (x fastest) of the buckets it owns, the box's corner
+        and lengths (kept)."""
+        key = ("mask", rank)
+        if key not in self._mine:
+            lo = self.box_lo[rank]
+            ext = np.maximum(self.box_hi[rank] - lo, 0)
+            mask = np.zeros(int(np.prod(ext)), dtype=bool)
+            d = bucket_xyz(self.owned_buckets(rank), self.shape) - lo[:, None]
+            mask[(d[2] * ext[1] + d[1]) * ext[0] + d[0]] = True
+            self._mine[key] = (mask, lo, ext)
+        return self._mine[key]
 
     def owned_buckets(self, rank: int) -> np.ndarray:
         """The buckets of ``rank``, ascending: those of its box that the cuts give it
@@ -210,8 +236,9 @@ def rcb_tree(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=No
     extent of its weighted ones (ties by the other axes) and cuts at the weighted point
     ``share(k1)/share(k)``, ``k1 = k // 2``, at the nearest bucket boundary. The sums come
     from histograms reduced over ranks, plane by plane along the cut axis, then the rows of
-    the plane holding the cut, then the buckets of that row: three ``Allreduce`` of a grid
-    length per candidate cut, all nodes of a level at once. With integer weights (as
+    the plane holding the cut, then the buckets of that row: three ``Allreduce`` per level
+    of the tree, each of the nodes' extents (one per candidate cut), all nodes of a level
+    at once, plus one of the nodes' weights and one of their extents. With integer weights (as
     particle counts or integer costs) the sums are exact and the tree is the same on any
     number of ranks. A node with no weight at all is cut geometrically, at the share of
     its box's longest side.
@@ -235,8 +262,9 @@ def rcb_tree(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=No
             raise ValueError(f"{w2.size} secondary weights for {w.size} items")
         weights.append(w2)
     keep = np.any(np.stack(weights) > 0, axis=0)
-    c = c[:, keep]
-    wts = np.stack([x[keep] for x in weights])  # (nw, m)
+    # (row-wise: gathers of whole rows of a 2D array are several times slower)
+    c = np.stack([c[a][keep] for a in range(3)])
+    wts = [x[keep] for x in weights]
     nb = int(np.prod(shape))
     box_lo = np.zeros((nranks, 3), dtype=np.int64)
     box_hi = np.tile(shape, (nranks, 1))
@@ -255,13 +283,21 @@ def rcb_tree(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=No
     while level:
         a_n = len(level)
         tot = _hist(slot, wts, a_n, comm)
-        pos = wts[0] > 0
-        ext = np.full((2, a_n, 3), _BIG, dtype=np.int64)
+        # the extent of the weighted items (the cut axis) and of all items (the span
+        # of the histograms: a node's, not the grid's, so a level's reductions shrink
+        # with the nodes)
+        pos = np.flatnonzero(wts[0] > 0)
+        slot_pos = slot[pos]
+        ext = np.full((4, a_n, 3), _BIG, dtype=np.int64)
         for a in range(3):
-            np.minimum.at(ext[0, :, a], slot[pos], c[a, pos])
-            np.minimum.at(ext[1, :, a], slot[pos], -c[a, pos])
+            ca = c[a][pos]
+            np.minimum.at(ext[0, :, a], slot_pos, ca)
+            np.minimum.at(ext[1, :, a], slot_pos, -ca)
+            np.minimum.at(ext[2, :, a], slot, c[a])
+            np.minimum.at(ext[3, :, a], slot, -c[a])
         ext = allreduce(ext, "min", comm)
         extent = -ext[1] - ext[0]
+        span_lo, span_len = ext[2], -ext[3] - ext[2] + 1
         fracs = [float(share[r0:r0 + k // 2].sum() / share[r0:r0 + k].sum())
                  for _, r0, k, _, _ in level]
         # candidate cuts: (node slot, perm) in the order of preference
@@ -280,56 +316,71 @@ def rcb_tree(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=No
         first[nodes_with] = first_of
         ncand = np.bincount(cand_node_a, minlength=a_n)
         n_cand = cand_node_a.size
-        targets = np.array([tot[0, cand_node[q]] * fracs[cand_node[q]]
-                            for q in range(n_cand)])
+        targets = tot[0, cand_node_a] * np.asarray(fracs)[cand_node_a] if n_cand \
+            else np.zeros(0)
         below = np.zeros((len(weights), n_cand))  # weight before the cut's plane/row/bucket
         picked = np.zeros((3, n_cand), dtype=np.int64)  # plane, row, bucket of the cut
         all_left = np.zeros(n_cand, dtype=bool)
         at_bucket = np.zeros((len(weights), n_cand))
+        axis_q = np.zeros(n_cand, dtype=np.int64)
+        # every item once per candidate of its node, with its coordinates along the
+        # candidate's axes; each stage keeps those in the plane (then row) picked
+        flat = c.reshape(-1)
+        m = c.shape[1]
+        per_q = []
+        for q in range(3 if n_cand else 0):
+            it = np.flatnonzero(ncand[slot] > q)
+            cq = first[slot[it]] + q
+            pq = [cand_perm_a[:, a][cq] for a in range(3)]
+            per_q.append([it, cq, pq, None])
         for stage in range(3 if n_cand else 0):
-            lengths = shape[cand_perm_a[:, stage]] if n_cand else np.zeros(0, np.int64)
+            axis_q = cand_perm_a[:, stage]
+            lengths = span_len[cand_node_a, axis_q]
             offs = np.concatenate(([0], np.cumsum(lengths)))
             idx, src = [], []
-            for q in range(3):
-                it = np.flatnonzero(ncand[slot] > q)
-                cq = first[slot[it]] + q
-                p = cand_perm_a[cq]
-                inside = np.ones(it.size, dtype=bool)
-                for s in range(stage):
-                    inside &= c[p[:, s], it] == picked[s, cq]
-                it, cq, p = it[inside], cq[inside], p[inside]
-                idx.append(offs[cq] + c[p[:, stage], it])
+            for entry in per_q:
+                it, cq, pq, co = entry  # co: the coordinate along the last stage's axis
+                if stage:
+                    keep = co == picked[stage - 1, cq]
+                    it, cq, pq = it[keep], cq[keep], [v[keep] for v in pq]
+                co = flat[pq[stage] * m + it]
+                entry[:] = [it, cq, pq, co]
+                idx.append(offs[cq] + co - span_lo.reshape(-1)[slot[it] * 3 + pq[stage]])
                 src.append(it)
             idx_a = np.concatenate(idx) if idx else np.zeros(0, np.int64)
             src_a = np.concatenate(src) if src else np.zeros(0, np.int64)
-            hist = _hist(idx_a, wts[:, src_a], int(offs[-1]), comm)
-            for q in range(n_cand):
-                seg = hist[:, offs[q]:offs[q + 1]]
-                cum = below[0, q] + np.cumsum(seg[0])
-                i = _first_reaching(cum, targets[q])
-                if stage == 0 and cum[i] < targets[q]:
-                    all_left[q] = True  # round-off: the target lies past the total
-                picked[stage, q] = i
-                below[:, q] += seg[:, :i].sum(axis=1)
-                if stage == 2:
-                    at_bucket[:, q] = seg[:, i]
-        # the cut of each candidate, the secondary's miss, and each node's choice
+            hist = _hist(idx_a, [x[src_a] for x in wts], int(offs[-1]), comm)
+            # per candidate: the first position whose running sum reaches the target
+            before = np.concatenate([np.zeros((hist.shape[0], 1)),
+                                     np.cumsum(hist, axis=1)], axis=1)
+            start, end = offs[:-1], offs[1:]
+            seg = np.repeat(np.arange(n_cand), lengths)
+            running = below[0, seg] + before[0, 1:] - before[0, start[seg]]
+            reach = np.flatnonzero(running >= targets[seg])
+            at = np.searchsorted(reach, start)
+            pos = reach[np.minimum(at, max(reach.size - 1, 0))] if reach.size else end - 1
+            pos = np.where((at < reach.size) & (pos < end), pos, end - 1)
+            if stage == 0:  # round-off: the target lies past the node's total
+                all_left = running[pos] < targets
+            picked[stage] = pos - start + span_lo[cand_node_a, axis_q]
+            below += before[:, pos] - before[:, start]
+            if stage == 2:
+                at_bucket = hist[:, pos]
+        # the cut of each candidate (before or after the bucket that reaches the target),
+        # the secondary's miss, and each node's choice
         cut_key = np.zeros(n_cand, dtype=np.int64)
         miss = np.zeros(n_cand)
-        for q in range(n_cand):
-            j = cand_node[q]
-            a0, a1, a2 = cand_perm[q]
-            if all_left[q]:
-                cut_key[q], after = nb, True
-            else:
-                key = (picked[0, q] * shape[a1] + picked[1, q]) * shape[a2] + picked[2, q]
-                lo_w, hi_w = below[0, q], below[0, q] + at_bucket[0, q]
-                after = bool(targets[q] - lo_w > hi_w - targets[q])
-                cut_key[q] = key + int(after)
-            if len(weights) > 1 and tot[1, j] > 0:
-                left2 = tot[1, j] if all_left[q] else below[1, q] + (at_bucket[1, q] if after
-                                                                      else 0.0)
-                miss[q] = abs(left2 / tot[1, j] - fracs[j])
+        if n_cand:
+            p1, p2 = shape[cand_perm_a[:, 1]], shape[cand_perm_a[:, 2]]
+            key = (picked[0] * p1 + picked[1]) * p2 + picked[2]
+            after = targets - below[0] > below[0] + at_bucket[0] - targets
+            cut_key = np.where(all_left, nb, key + after)
+            if len(weights) > 1:
+                tot2 = tot[1, cand_node_a]
+                left2 = np.where(all_left, tot2, below[1] + np.where(after, at_bucket[1], 0.0))
+                frac_q = np.asarray(fracs)[cand_node_a]
+                miss = np.where(tot2 > 0, np.abs(left2 / np.where(tot2 > 0, tot2, 1.0)
+                                                 - frac_q), 0.0)
         nxt_level, node_of_slot_left, node_of_slot_right = [], [], []
         chosen = np.zeros(a_n, dtype=np.int64)
         chosen_perm = np.zeros((a_n, 3), dtype=np.int64)
@@ -374,16 +425,19 @@ def rcb_tree(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=No
                         len(nxt_level))
                     nxt_level.append((new, rs, ks, bl, bh))
         # each item goes down its node's cut
-        p = chosen_perm[slot]
+        p = [chosen_perm[:, a][slot] for a in range(3)]
         it = np.arange(slot.size)
-        key = ((c[p[:, 0], it] * shape[p[:, 1]] + c[p[:, 1], it]) * shape[p[:, 2]]
-               + c[p[:, 2], it])
+        flat, m = c.reshape(-1), c.shape[1]
+        key = ((flat[p[0] * m + it] * shape[p[1]] + flat[p[1] * m + it])
+               * shape[p[2]] + flat[p[2] * m + it])
         right = key >= chosen[slot]
         new_slot = np.where(right, np.asarray(node_of_slot_right, np.int64)[slot],
                             np.asarray(node_of_slot_left, np.int64)[slot]) if slot.size \
             else slot
         stay = new_slot >= 0
-        c, wts, slot = c[:, stay], wts[:, stay], new_slot[stay]
+        stay = np.flatnonzero(stay)
+        c = np.stack([c[a][stay] for a in range(3)])
+        wts, slot = [x[stay] for x in wts], new_slot[stay]
         level = nxt_level
     return CutTree(shape, nranks, np.asarray(perm, np.int64).reshape(-1, 3),
                    np.asarray(threshold, np.int64), np.asarray(child, np.int64).reshape(-1, 2),

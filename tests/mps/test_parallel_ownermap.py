@@ -97,6 +97,8 @@ def test_each_ranks_bucket_list_is_exactly_its_part(nranks):
         lo, hi = tree.box_lo[r], tree.box_hi[r]  # the box holds the part
         c = bucket_xyz(mine, shape)
         assert np.all((c >= lo[:, None]) & (c < hi[:, None]))
+        # the caller's own buckets first, from the mask over its box: the same owners
+        assert np.array_equal(tree.owner_of(np.arange(owner.size), r), owner)
     assert np.array_equal(np.sort(np.concatenate([tree.owned_buckets(r)
                                                   for r in range(nranks)])),
                           np.arange(owner.size))
