@@ -10,8 +10,10 @@ particles (l0 = 1, list radius 2.31 l0) over the ranks of the launch, in domain 
 reach ``--factors`` x the block's side along x and y (the empty buckets stand for the other
 ranks' parts of a larger run); per box, ``--repeats`` decompositions from scratch
 (``Decomposition.rebuild`` with no partition: partition, migration, halo tables, ghosts,
-sort) and full halo-plan builds, the slowest rank's median. On code without the cut tree
-the script runs the same calls, so two trees compare side by side.
+sort) and full halo-plan builds, each rank's median. RCB gives the empty space beyond
+the block to the last rank, so its own part stays the size of the grid; the other ranks'
+parts do not. On code without the cut tree the script runs the same calls, so two trees
+compare side by side.
 
     mpiexec -n 2 python benchmarks/mps_owner_map.py   # -> benchmarks/results/mps_owner_map.json
 """
@@ -73,24 +75,23 @@ def measure(comm, cells: int, factor: float, repeats: int, method: str) -> dict:
         HaloPlan.build(grid.shape, dec.owner, rank, size, plan.counts, 2)
         plans.append(time.perf_counter() - t0)
 
-    def slowest(values: list[float]) -> float:
-        return float(comm.allreduce(float(np.median(values)), op=_max(comm)))
+    def per_rank(value) -> list:
+        return comm.allgather(value)
+
+    def median_ms(values: list[float]) -> list[float]:
+        return per_rank(float(np.median(values)) * 1e3)
 
     return {"factor": factor, "particles": int(x.shape[0]), "grid_buckets": grid.count,
-            "owned_particles": int(comm.allreduce(dec.n_owned, op=_max(comm))),
-            "decomposition_ms": slowest(total) * 1e3,
-            "phases_ms": {k: slowest([ph[k] for ph in phases]) * 1e3 for k in phases[0]},
-            "halo_plan_build_ms": slowest(plans) * 1e3,
-            "partition_bytes": int(comm.allreduce(_map_bytes(dec.owner), op=_max(comm))),
-            "plan_counts_bytes": int(comm.allreduce(int(dec.halo.plan.counts.nbytes),
-                                                    op=_max(comm))),
+            "owned_particles": per_rank(int(dec.n_owned)),
+            "owned_buckets": per_rank(int(dec.halo.plan.mine.size)
+                                      if hasattr(dec.halo.plan, "mine") else
+                                      int(np.count_nonzero(dec.owner == rank))),
+            "decomposition_ms": median_ms(total),
+            "phases_ms": {k: median_ms([ph[k] for ph in phases]) for k in phases[0]},
+            "halo_plan_build_ms": median_ms(plans),
+            "partition_bytes": per_rank(_map_bytes(dec.owner)),
+            "plan_counts_bytes": per_rank(int(dec.halo.plan.counts.nbytes)),
             "owner_map": type(dec.owner).__name__}
-
-
-def _max(comm):
-    from mpi4py import MPI
-
-    return MPI.MAX
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -122,12 +123,16 @@ def main(argv: list[str] | None = None) -> int:
     tmp.write_text(json.dumps(result, indent=2) + "\n")
     tmp.replace(args.out)
     for r in rows:
-        print(f"box x{r['factor']:g}: grid {r['grid_buckets']:,} buckets; decomposition "
-              f"{r['decomposition_ms']:.1f} ms (partition and migration "
-              f"{r['phases_ms']['balance']:.1f}, tables {r['phases_ms']['tables']:.1f}), "
-              f"plan build {r['halo_plan_build_ms']:.1f} ms; partition "
-              f"{r['partition_bytes']:,} B, plan counts {r['plan_counts_bytes']:,} B "
-              f"({r['owner_map']})", file=sys.stderr)
+        def ranks(v, fmt="{:.1f}"):
+            return "/".join(fmt.format(x) for x in v)
+        print(f"box x{r['factor']:g}: grid {r['grid_buckets']:,} buckets, owned "
+              f"{ranks(r['owned_buckets'], '{:,}')}; decomposition "
+              f"{ranks(r['decomposition_ms'])} ms (partition and migration "
+              f"{ranks(r['phases_ms']['balance'])}), plan build "
+              f"{ranks(r['halo_plan_build_ms'])} ms; partition "
+              f"{ranks(r['partition_bytes'], '{:,}')} B, plan counts "
+              f"{ranks(r['plan_counts_bytes'], '{:,}')} B ({r['owner_map']}; per rank)",
+              file=sys.stderr)
     print(f"mps_owner_map: -> {args.out}", file=sys.stderr)
     return 0
 

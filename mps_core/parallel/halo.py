@@ -32,7 +32,9 @@ import time
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 
+from mps_core.jit import SERIAL
 from mps_core.parallel.buffers import (
     Layout,
     agree_layout,
@@ -97,12 +99,40 @@ def _local_counts(counts, mine: np.ndarray, nbuckets: int) -> np.ndarray:
                      f"{nbuckets}")
 
 
-def _is_member(sorted_ids: np.ndarray, ids: np.ndarray) -> np.ndarray:
-    """Whether each of ``ids`` is in the ascending ``sorted_ids``."""
-    if sorted_ids.size == 0:
-        return np.zeros(ids.size, dtype=bool)
-    pos = np.minimum(np.searchsorted(sorted_ids, ids), sorted_ids.size - 1)
-    return sorted_ids[pos] == ids
+@njit(**SERIAL)
+def _foreign_pairs(mine: np.ndarray, shape: np.ndarray, offsets: np.ndarray,
+                   lo: np.ndarray, ext: np.ndarray,
+                   mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(owned bucket, neighbour) for every neighbour, at ``offsets`` in the grid of
+    ``shape``, of the buckets ``mine`` that the flags ``mask`` over the box
+    ``[lo, lo + ext)`` (x fastest) do not mark as this rank's: the buckets another rank
+    owns, where the halo runs. One pass counts, one fills."""
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    own = np.empty(0, dtype=np.int64)
+    nbr = np.empty(0, dtype=np.int64)
+    total = 0
+    for fill in range(2):
+        if fill == 1:
+            own = np.empty(total, dtype=np.int64)
+            nbr = np.empty(total, dtype=np.int64)
+        k = 0
+        for i in range(mine.size):
+            b = mine[i]
+            bx, by, bz = b % nx, (b // nx) % ny, b // (nx * ny)
+            for o in range(offsets.shape[0]):
+                cx, cy, cz = bx + offsets[o, 0], by + offsets[o, 1], bz + offsets[o, 2]
+                if cx < 0 or cx >= nx or cy < 0 or cy >= ny or cz < 0 or cz >= nz:
+                    continue
+                dx, dy, dz = cx - lo[0], cy - lo[1], cz - lo[2]
+                if (0 <= dx < ext[0] and 0 <= dy < ext[1] and 0 <= dz < ext[2]
+                        and mask[(dz * ext[1] + dy) * ext[0] + dx]):
+                    continue
+                if fill == 1:
+                    own[k] = b
+                    nbr[k] = cx + nx * (cy + ny * cz)
+                k += 1
+        total = k
+    return own, nbr
 
 
 @dataclass
@@ -151,23 +181,12 @@ class HaloPlan:
             raise ValueError(f"owner ranks must lie in [0, {nranks})")
         mine = owner.owned_buckets(rank)
         counts = _local_counts(counts, mine, nb)
-        nx, ny = int(shape[0]), int(shape[1])
-        bx, by, bz = mine % nx, (mine // nx) % ny, mine // (nx * ny)
-        send_keys, recv_keys = [], []
-        for ox, oy, oz in stencil_offsets(shape, layers):
-            cx, cy, cz = bx + ox, by + oy, bz + oz
-            ok = ((cx >= 0) & (cx < nx) & (cy >= 0) & (cy < ny) & (cz >= 0)
-                  & (cz < shape[2]))
-            nbr = cx[ok] + nx * (cy[ok] + ny * cz[ok])
-            cross = ~_is_member(mine, nbr)
-            other = owner.owner_of(nbr[cross]).astype(np.int64)
-            send_keys.append(other * nb + mine[ok][cross])
-            recv_keys.append(other * nb + nbr[cross])
-        empty = [np.zeros(0, dtype=np.int64)]
-        send_buckets, send_bucket_counts = _group(np.concatenate(send_keys + empty), nb,
-                                                  nranks)
-        ghost_buckets, ghost_bucket_counts = _group(np.concatenate(recv_keys + empty), nb,
-                                                    nranks)
+        mask, lo, ext = owner.local_mask(int(rank), shape)
+        offsets = np.asarray(stencil_offsets(shape, layers), dtype=np.int64).reshape(-1, 3)
+        own, nbr = _foreign_pairs(mine, shape, offsets, lo, ext, mask)
+        other = owner.owner_of(nbr).astype(np.int64)
+        send_buckets, send_bucket_counts = _group(other * nb + own, nb, nranks)
+        ghost_buckets, ghost_bucket_counts = _group(other * nb + nbr, nb, nranks)
         send_pos = np.searchsorted(mine, send_buckets)
         send_index, send_counts = _send_rows(counts, send_pos, send_bucket_counts, nranks)
         return cls(shape=shape, owner=owner, rank=int(rank), nranks=int(nranks),
@@ -278,7 +297,7 @@ class HaloExchanger:
         if bucket.size and np.any(np.diff(bucket) < 0):
             raise ValueError("owned particles must be sorted by bucket before the halo plan")
         mine = owner.owned_buckets(self.rank)
-        if bucket.size and not np.all(_is_member(mine, bucket)):
+        if bucket.size and not np.all(owner.is_mine(bucket, self.rank)):
             raise ValueError(f"rank {self.rank} holds particles of buckets it does not own: "
                              "migrate them first")
         counts = np.bincount(np.searchsorted(mine, bucket),

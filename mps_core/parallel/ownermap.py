@@ -77,6 +77,18 @@ class DenseOwner:
             self._mine[rank] = np.flatnonzero(self.owner == rank)
         return self._mine[rank]
 
+    def is_mine(self, buckets: np.ndarray, rank: int) -> np.ndarray:
+        """Whether ``rank`` owns each of ``buckets``."""
+        return self.owner[np.asarray(buckets, dtype=np.int64)] == rank
+
+    def local_mask(self, rank: int, shape) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Flags of ``rank``'s buckets over a box (here the grid of ``shape``, x
+        fastest), the box's corner and lengths (as :meth:`CutTree.local_mask`)."""
+        key = ("mask", rank)
+        if key not in self._mine:
+            self._mine[key] = (self.owner == rank, np.zeros(3, np.int64), _shape3(shape))
+        return self._mine[key]
+
     def dense(self) -> np.ndarray:
         return self.owner
 
@@ -125,13 +137,8 @@ class CutTree:
         c = bucket_xyz(b, self.shape)
         live = np.arange(b.size)
         if rank is not None:
-            mask, lo, ext = self._box_mask(int(rank))
-            d = c - lo[:, None]
-            idx = np.flatnonzero(np.all((d >= 0) & (d < ext[:, None]), axis=0))
-            hit = idx[mask[(d[2, idx] * ext[1] + d[1, idx]) * ext[0] + d[0, idx]]]
-            out[hit] = rank
-            rest = np.ones(b.size, dtype=bool)
-            rest[hit] = False
+            rest = ~self.is_mine(b, rank)
+            out[~rest] = rank
             live = np.flatnonzero(rest)
         flat, m = c.reshape(-1), b.size
         node = np.zeros(b.size, dtype=np.int64)
@@ -148,9 +155,21 @@ class CutTree:
             live = live[~leaf]
         return out
 
-    def _box_mask(self, rank: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def is_mine(self, buckets: np.ndarray, rank: int) -> np.ndarray:
+        """Whether ``rank`` owns each of ``buckets`` (a lookup in the mask over its box)."""
+        b = np.asarray(buckets, dtype=np.int64).reshape(-1)
+        if self.threshold.size == 0:
+            return np.ones(b.size, dtype=bool)
+        mask, lo, ext = self.local_mask(int(rank), self.shape)
+        d = bucket_xyz(b, self.shape) - lo[:, None]
+        out = np.all((d >= 0) & (d < ext[:, None]), axis=0)
+        idx = np.flatnonzero(out)
+        out[idx] = mask[(d[2, idx] * ext[1] + d[1, idx]) * ext[0] + d[0, idx]]
+        return out
+
+    def local_mask(self, rank: int, shape=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Flags over ``rank``'s box (x fastest) of the buckets it owns, the box's corner
-        and lengths (kept)."""
+        and lengths (kept; ``shape``: unused, as :meth:`DenseOwner.local_mask`)."""
         key = ("mask", rank)
         if key not in self._mine:
             lo = self.box_lo[rank]

@@ -99,6 +99,7 @@ def test_each_ranks_bucket_list_is_exactly_its_part(nranks):
         assert np.all((c >= lo[:, None]) & (c < hi[:, None]))
         # the caller's own buckets first, from the mask over its box: the same owners
         assert np.array_equal(tree.owner_of(np.arange(owner.size), r), owner)
+        assert np.array_equal(tree.is_mine(np.arange(owner.size), r), owner == r)
     assert np.array_equal(np.sort(np.concatenate([tree.owned_buckets(r)
                                                   for r in range(nranks)])),
                           np.arange(owner.size))
