@@ -33,24 +33,32 @@ on the same series, term by term, per step and per rank of n particles, P ranks:
     collectives    k (2 a log2 P) + P r / B           k small Allreduces per step (dt,
                                                       displacement, loads); the checks'
                                                       allgather of P records of r bytes
-    bucket grid    t_g ((n + g) / q + N / (q k))      the per-bucket passes: at every list
+    bucket grid    t_g (n + g) / q                    the per-bucket passes at every list
                                                       rebuild over the window of the rank's
                                                       buckets (the sort's counter, the slab
                                                       counter, the wall scan's: (n + g) / q
-                                                      buckets, Decomposition.window); at a
-                                                      decomposition over the global grid
-                                                      (bucket counts and weights, the owner
-                                                      array): N / q buckets, every k steps;
-                                                      q particles per bucket (measured t_g)
+                                                      buckets, Decomposition.window); q
+                                                      particles per bucket (measured t_g).
+                                                      With an owner array (session 8) a
+                                                      decomposition added N / q buckets
+                                                      every k steps
+    partition      (t_t(P) + h(P)) / k                the RCB cut tree from the rank's n / q
+                                                      occupied buckets (session 9): t_t its
+                                                      local work at P ranks (measured on one
+                                                      core), h its Allreduces: 5 per level
+                                                      of log2 P levels, the deepest of the
+                                                      nodes' extents, 2 weights x 3 axes x 8
+                                                      B per bucket length (modelled); once
+                                                      per k steps (a repartition at every
+                                                      decomposition: the worst case)
 
-Two scenarios: "as built" (the code of today: a 2-layer halo, decompositions every k
-steps, a resort at every list rebuild over the window of the rank's buckets; session 8:
-until then the resort's and the list's bucket passes covered the global grid at every
-rebuild), and "threaded decomposition, distributed owner map": the two changes the model
-shows are needed at the seed's sizes (the decomposition's and resort's passes run on one
-core of the rank, divided by c e once threaded; the owner array and a decomposition's
-per-bucket passes cover only the rank's buckets and its halo, the global term N / (q k)
-goes).
+Three scenarios: "owner array" (session 8's code: a 2-layer halo, decompositions every k
+steps, a resort at every list rebuild over the window of the rank's buckets, and a global
+owner array with the decomposition's passes over the whole grid), "as built" (session 9:
+the RCB partition as a cut tree, no pass over the global grid, the tree's build instead),
+and "threaded decomposition": the change the model still shows is needed at the seed's
+sizes (the decomposition's and resort's passes run on one core of the rank, divided by
+c e once threaded).
 
 Measured inputs: t_c and t_r from the 2-rank E-MPS run of ``mps_scaling.json`` (lists
 every step; its 20 timed steps hold no decomposition, so its decomposition phase is the
@@ -159,10 +167,44 @@ def ghosts(n: float, width: float) -> float:
     return (side + 2.0 * width) ** 3 - n
 
 
+def tree_cost(items: int, ranks: int, repeats: int = 2) -> float:
+    """Seconds of one rank's local work for the RCB cut tree of ``ranks`` ranks from
+    ``items`` occupied buckets with two weights (load and fluid count), on one core: the
+    same passes per level as in a run, over the rank's items (the reductions are the
+    identity here and are modelled apart)."""
+    from mps_core.parallel.comm import SerialComm
+    from mps_core.parallel.ownermap import rcb_tree
+
+    rng = np.random.default_rng(1)
+    side = int(round((items * ranks) ** (1.0 / 3.0)))
+    xyz = rng.integers(0, side, (3, items))
+    w, w2 = rng.integers(1, 40, items), rng.integers(0, 10, items)
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        rcb_tree(xyz, w, (side, side, side), ranks, SerialComm(), w2)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def tree_reductions(n: int, ranks: int, args: argparse.Namespace) -> float:
+    """Seconds of the cut tree's Allreduces: 5 per level (weights, extents, three stages
+    of histograms), latency 2 a log2 P each, and the histograms' bytes: at level l, 2^l
+    nodes of side L / 2^(l/3) (L the global grid's side in buckets), 3 candidate axes x
+    2 weights x 8 bytes per bucket length, for each of the 3 stages, twice over the
+    network (reduce and broadcast)."""
+    levels = max(1, math.ceil(math.log2(max(ranks, 2))))
+    side = (n * ranks / args.particles_per_bucket) ** (1.0 / 3.0)
+    latency = 5 * levels * 2.0 * args.latency * math.log2(max(ranks, 2))
+    volume = sum(2 ** lv * side / 2 ** (lv / 3.0) * 3 * 2 * 8 * 3 for lv in range(levels))
+    return latency + 2.0 * volume / args.bandwidth
+
+
 def predict(n: int, ranks: int, costs: dict, args: argparse.Namespace,
-            fixed: bool = False) -> dict:
-    """Seconds per step of each term for ranks of n particles (``fixed``: the threaded
-    decomposition and distributed owner map scenario)."""
+            scenario: str = "as_built") -> dict:
+    """Seconds per step of each term for ranks of n particles (``scenario``:
+    "owner_array", "as_built" or "threaded", see the module docstring)."""
+    fixed = scenario == "threaded"
     g = ghosts(n, args.halo_layers * args.list_radius)
     cores = args.cores * args.thread_efficiency
     compute = costs["t_c_s_per_particle_step"] * n / cores
@@ -176,13 +218,18 @@ def predict(n: int, ranks: int, costs: dict, args: argparse.Namespace,
     collectives = (args.allreduces * 2.0 * args.latency * math.log2(max(ranks, 2))
                    + ranks * args.record_bytes / args.bandwidth)
     q = args.particles_per_bucket
-    # every rebuild: the window of the rank's buckets; a decomposition: the global grid
-    buckets = (n + g) / q + (0.0 if fixed else n * ranks / q / k)
+    # every rebuild: the window of the rank's buckets; with an owner array a
+    # decomposition also passed over the global grid
+    owner_array = scenario == "owner_array"
+    buckets = (n + g) / q + (n * ranks / q / k if owner_array else 0.0)
     grid = costs["t_g_s_per_bucket"] * buckets
-    total = compute + decomposition + halo + collectives + grid
+    tree = 0.0 if owner_array else (costs["t_t_s_per_tree"][str(ranks)]
+                                    + tree_reductions(n, ranks, args)) / k
+    total = compute + decomposition + halo + collectives + grid + tree
     return {"ranks": ranks, "particles": n * ranks, "ghosts_per_rank": g,
             "compute_s": compute, "decomposition_s": decomposition, "halo_s": halo,
-            "collectives_s": collectives, "global_grid_s": grid, "total_s": total}
+            "collectives_s": collectives, "global_grid_s": grid, "partition_s": tree,
+            "total_s": total}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -215,9 +262,12 @@ def main(argv: list[str] | None = None) -> int:
     costs = measured(scaling, json.loads(args.decomposition_series.read_text()),
                      args.halo_layers)
     costs["t_g_s_per_bucket"] = grid_pass_cost()
+    items = int(SEED_PER_NODE / args.particles_per_bucket)
+    costs["t_t_s_per_tree"] = {str(r): tree_cost(items, r) for r in SEED_NODES}
+    costs["t_t_items"] = items
     scenarios = {}
-    for name, fixed in (("as_built", False), ("threaded_decomposition_local_owner_map", True)):
-        rows = [predict(SEED_PER_NODE, r, costs, args, fixed) for r in SEED_NODES]
+    for name in ("owner_array", "as_built", "threaded"):
+        rows = [predict(SEED_PER_NODE, r, costs, args, name) for r in SEED_NODES]
         for row in rows:
             row["efficiency"] = rows[0]["total_s"] / row["total_s"]
             row["seed_s"] = SEED_TIMES.get(row["ranks"])
@@ -238,12 +288,13 @@ def main(argv: list[str] | None = None) -> int:
     tmp.replace(args.out)
     for name, rows in scenarios.items():
         print(f"{name}\nnodes  particles        compute  decomp   halo     collect  grid"
-              "     total   eff", file=sys.stderr)
+              "     tree     total   eff", file=sys.stderr)
         for r in rows:
             print(f"{r['ranks']:5d}  {r['particles']:15,d}  {r['compute_s']:.3f}    "
                   f"{r['decomposition_s']:.3f}    {r['halo_s']:.4f}   "
                   f"{r['collectives_s']:.4f}   {r['global_grid_s']:.3f}    "
-                  f"{r['total_s']:.3f}   {r['efficiency']:.2f}", file=sys.stderr)
+                  f"{r['partition_s']:.4f}   {r['total_s']:.3f}   {r['efficiency']:.2f}",
+                  file=sys.stderr)
     print(f"mps_cost_model: -> {args.out}", file=sys.stderr)
     return 0
 

@@ -19,7 +19,9 @@ import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
+from mps_core.jit import SERIAL
 from mps_core.parallel.comm import allreduce, get_comm
 from mps_core.parallel.partition import SECONDARY_SLACK, _shares
 
@@ -236,12 +238,63 @@ def _perm(axis: int, extent: np.ndarray) -> tuple[int, int, int]:
     return axis, rest[0], rest[1]
 
 
-def _hist(index: np.ndarray, weights: np.ndarray, length: int, comm) -> np.ndarray:
-    """Histograms ``(nw, length)`` of the items' weights at ``index``, summed over ranks."""
-    # (bincount of no items gives int64 zeros: every rank must send float64)
-    local = np.stack([np.bincount(index, weights=w, minlength=length).astype(np.float64)
-                      for w in weights])
-    return allreduce(local, "sum", comm)
+@njit(**SERIAL)
+def _node_sums(c, wts, slot, tot, ext):
+    """Per node of a level (``slot`` of each item, -1: in a leaf): the weights' sums into
+    ``tot[nw, nodes]`` and, into ``ext[4, nodes, 3]`` (preset to a large number), the
+    minimum coordinate and minus the maximum of the items of positive first weight (the
+    cut axis) and of all items (the histograms' span)."""
+    for i in range(slot.size):
+        j = slot[i]
+        if j < 0:
+            continue
+        for k in range(wts.shape[0]):
+            tot[k, j] += wts[k, i]
+        weighted = wts[0, i] > 0.0
+        for a in range(3):
+            v = c[a, i]
+            if weighted:
+                ext[0, j, a] = min(ext[0, j, a], v)
+                ext[1, j, a] = min(ext[1, j, a], -v)
+            ext[2, j, a] = min(ext[2, j, a], v)
+            ext[3, j, a] = min(ext[3, j, a], -v)
+
+
+@njit(**SERIAL)
+def _stage_hist(c, wts, slot, first, ncand, cand_perm, picked, stage, offs, span_lo,
+                hist):
+    """One stage of the cuts' histograms: every item, once per candidate cut of its node,
+    adds its weights at its coordinate along the candidate's axis ``stage`` (from the
+    node's span), if it lies in the plane (stage 1) or row (stage 2) already picked."""
+    for i in range(slot.size):
+        j = slot[i]
+        if j < 0:
+            continue
+        for q in range(ncand[j]):
+            cq = first[j] + q
+            inside = True
+            for s in range(stage):
+                if c[cand_perm[cq, s], i] != picked[s, cq]:
+                    inside = False
+            if not inside:
+                continue
+            a = cand_perm[cq, stage]
+            at = offs[cq] + c[a, i] - span_lo[j, a]
+            for k in range(wts.shape[0]):
+                hist[k, at] += wts[k, i]
+
+
+@njit(**SERIAL)
+def _descend(c, slot, perm, cut, left, right, shape):
+    """Every item to its node's child: ``right[node]`` if its key along the node's
+    ``perm`` reaches ``cut[node]``, else ``left[node]`` (-1: a leaf), in place."""
+    for i in range(slot.size):
+        j = slot[i]
+        if j < 0:
+            continue
+        p0, p1, p2 = perm[j, 0], perm[j, 1], perm[j, 2]
+        key = (c[p0, i] * shape[p1] + c[p1, i]) * shape[p2] + c[p2, i]
+        slot[i] = right[j] if key >= cut[j] else left[j]
 
 
 def rcb_tree(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=None,
@@ -281,9 +334,8 @@ def rcb_tree(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=No
             raise ValueError(f"{w2.size} secondary weights for {w.size} items")
         weights.append(w2)
     keep = np.any(np.stack(weights) > 0, axis=0)
-    # (row-wise: gathers of whole rows of a 2D array are several times slower)
-    c = np.stack([c[a][keep] for a in range(3)])
-    wts = [x[keep] for x in weights]
+    c = np.ascontiguousarray(c[:, keep])
+    wts = np.ascontiguousarray(np.stack([x[keep] for x in weights]))  # (nw, m)
     nb = int(np.prod(shape))
     box_lo = np.zeros((nranks, 3), dtype=np.int64)
     box_hi = np.tile(shape, (nranks, 1))
@@ -301,19 +353,13 @@ def rcb_tree(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=No
     slot = np.zeros(c.shape[1], dtype=np.int64)  # each item's node in ``level``
     while level:
         a_n = len(level)
-        tot = _hist(slot, wts, a_n, comm)
+        tot = np.zeros((wts.shape[0], a_n))
+        ext = np.full((4, a_n, 3), _BIG, dtype=np.int64)
+        _node_sums(c, wts, slot, tot, ext)
+        tot = allreduce(tot, "sum", comm)
         # the extent of the weighted items (the cut axis) and of all items (the span
         # of the histograms: a node's, not the grid's, so a level's reductions shrink
         # with the nodes)
-        pos = np.flatnonzero(wts[0] > 0)
-        slot_pos = slot[pos]
-        ext = np.full((4, a_n, 3), _BIG, dtype=np.int64)
-        for a in range(3):
-            ca = c[a][pos]
-            np.minimum.at(ext[0, :, a], slot_pos, ca)
-            np.minimum.at(ext[1, :, a], slot_pos, -ca)
-            np.minimum.at(ext[2, :, a], slot, c[a])
-            np.minimum.at(ext[3, :, a], slot, -c[a])
         ext = allreduce(ext, "min", comm)
         extent = -ext[1] - ext[0]
         span_lo, span_len = ext[2], -ext[3] - ext[2] + 1
@@ -342,33 +388,14 @@ def rcb_tree(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=No
         all_left = np.zeros(n_cand, dtype=bool)
         at_bucket = np.zeros((len(weights), n_cand))
         axis_q = np.zeros(n_cand, dtype=np.int64)
-        # every item once per candidate of its node, with its coordinates along the
-        # candidate's axes; each stage keeps those in the plane (then row) picked
-        flat = c.reshape(-1)
-        m = c.shape[1]
-        per_q = []
-        for q in range(3 if n_cand else 0):
-            it = np.flatnonzero(ncand[slot] > q)
-            cq = first[slot[it]] + q
-            pq = [cand_perm_a[:, a][cq] for a in range(3)]
-            per_q.append([it, cq, pq, None])
         for stage in range(3 if n_cand else 0):
             axis_q = cand_perm_a[:, stage]
             lengths = span_len[cand_node_a, axis_q]
             offs = np.concatenate(([0], np.cumsum(lengths)))
-            idx, src = [], []
-            for entry in per_q:
-                it, cq, pq, co = entry  # co: the coordinate along the last stage's axis
-                if stage:
-                    keep = co == picked[stage - 1, cq]
-                    it, cq, pq = it[keep], cq[keep], [v[keep] for v in pq]
-                co = flat[pq[stage] * m + it]
-                entry[:] = [it, cq, pq, co]
-                idx.append(offs[cq] + co - span_lo.reshape(-1)[slot[it] * 3 + pq[stage]])
-                src.append(it)
-            idx_a = np.concatenate(idx) if idx else np.zeros(0, np.int64)
-            src_a = np.concatenate(src) if src else np.zeros(0, np.int64)
-            hist = _hist(idx_a, [x[src_a] for x in wts], int(offs[-1]), comm)
+            hist = np.zeros((wts.shape[0], int(offs[-1])))
+            _stage_hist(c, wts, slot, first, ncand, cand_perm_a, picked, stage, offs,
+                        span_lo, hist)
+            hist = allreduce(hist, "sum", comm)
             # per candidate: the first position whose running sum reaches the target
             before = np.concatenate([np.zeros((hist.shape[0], 1)),
                                      np.cumsum(hist, axis=1)], axis=1)
@@ -444,19 +471,8 @@ def rcb_tree(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=No
                         len(nxt_level))
                     nxt_level.append((new, rs, ks, bl, bh))
         # each item goes down its node's cut
-        p = [chosen_perm[:, a][slot] for a in range(3)]
-        it = np.arange(slot.size)
-        flat, m = c.reshape(-1), c.shape[1]
-        key = ((flat[p[0] * m + it] * shape[p[1]] + flat[p[1] * m + it])
-               * shape[p[2]] + flat[p[2] * m + it])
-        right = key >= chosen[slot]
-        new_slot = np.where(right, np.asarray(node_of_slot_right, np.int64)[slot],
-                            np.asarray(node_of_slot_left, np.int64)[slot]) if slot.size \
-            else slot
-        stay = new_slot >= 0
-        stay = np.flatnonzero(stay)
-        c = np.stack([c[a][stay] for a in range(3)])
-        wts, slot = [x[stay] for x in wts], new_slot[stay]
+        _descend(c, slot, chosen_perm, chosen, np.asarray(node_of_slot_left, np.int64),
+                 np.asarray(node_of_slot_right, np.int64), shape)
         level = nxt_level
     return CutTree(shape, nranks, np.asarray(perm, np.int64).reshape(-1, 3),
                    np.asarray(threshold, np.int64), np.asarray(child, np.int64).reshape(-1, 2),
