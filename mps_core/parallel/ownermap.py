@@ -19,9 +19,9 @@ import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
-from mps_core.jit import SERIAL
+from mps_core.jit import PARALLEL, SERIAL
 from mps_core.parallel.comm import allreduce, get_comm
 from mps_core.parallel.partition import SECONDARY_SLACK, _shares
 
@@ -42,17 +42,6 @@ def bucket_xyz(buckets: np.ndarray, shape) -> np.ndarray:
     b = np.asarray(buckets, dtype=np.int64).reshape(-1)
     nx, ny = int(shape[0]), int(shape[1])
     return np.stack([b % nx, (b // nx) % ny, b // (nx * ny)])
-
-
-def _box_buckets(lo: np.ndarray, hi: np.ndarray, shape: np.ndarray) -> np.ndarray:
-    """The buckets of the box ``[lo, hi)``, ascending."""
-    if np.any(hi <= lo):
-        return np.zeros(0, dtype=np.int64)
-    x = np.arange(lo[0], hi[0], dtype=np.int64)
-    y = np.arange(lo[1], hi[1], dtype=np.int64)
-    z = np.arange(lo[2], hi[2], dtype=np.int64)
-    nx, ny = int(shape[0]), int(shape[1])
-    return ((z[:, None, None] * ny + y[None, :, None]) * nx + x[None, None, :]).reshape(-1)
 
 
 @dataclass(eq=False)
@@ -104,6 +93,45 @@ class DenseOwner:
     __hash__ = None
 
 
+@njit(**SERIAL)
+def _along(c0, c1, c2, a):
+    """The coordinate along axis ``a`` of bucket (c0, c1, c2)."""
+    return c0 if a == 0 else (c1 if a == 1 else c2)
+
+
+@njit(**SERIAL)
+def _leaf_rank(c0, c1, c2, shape, perm, threshold, child):
+    """The rank of bucket (c0, c1, c2): down the cut tree from the root."""
+    node = 0
+    while True:
+        p0, p1, p2 = perm[node, 0], perm[node, 1], perm[node, 2]
+        key = ((_along(c0, c1, c2, p0) * shape[p1] + _along(c0, c1, c2, p1)) * shape[p2]
+               + _along(c0, c1, c2, p2))
+        nxt = child[node, 1] if key >= threshold[node] else child[node, 0]
+        if nxt < 0:
+            return -1 - nxt
+        node = nxt
+
+
+@njit(**PARALLEL)
+def _tree_owner(b, shape, perm, threshold, child, out):
+    """out[i] = the rank of bucket b[i]."""
+    nx, ny = shape[0], shape[1]
+    for i in prange(b.size):
+        v = b[i]
+        out[i] = _leaf_rank(v % nx, (v // nx) % ny, v // (nx * ny), shape, perm, threshold,
+                            child)
+
+
+@njit(**PARALLEL)
+def _box_owned(lo, ext, shape, perm, threshold, child, rank, mask):
+    """mask[q] = whether ``rank`` owns bucket q of the box [lo, lo + ext) (x fastest)."""
+    for q in prange(mask.size):
+        dx, dy, dz = q % ext[0], (q // ext[0]) % ext[1], q // (ext[0] * ext[1])
+        mask[q] = _leaf_rank(lo[0] + dx, lo[1] + dy, lo[2] + dz, shape, perm, threshold,
+                             child) == rank
+
+
 @dataclass(eq=False)
 class CutTree:
     """The cuts of a recursive coordinate bisection of the bucket grid.
@@ -129,32 +157,12 @@ class CutTree:
         return int(np.prod(self.shape))
 
     def owner_of(self, buckets: np.ndarray, rank: int | None = None) -> np.ndarray:
-        """Rank of each of ``buckets``: a descent of ``ceil(log2 nranks)`` levels; with
-        ``rank`` (the caller's), its own buckets are found first from a mask over its box
-        (most of a rank's particles stay in its buckets between decompositions)."""
+        """Rank of each of ``buckets``: a descent of ``ceil(log2 nranks)`` levels per
+        bucket (``rank``: unused, as :meth:`DenseOwner.owner_of`)."""
         b = np.asarray(buckets, dtype=np.int64).reshape(-1)
         out = np.zeros(b.size, dtype=np.int32)
-        if self.threshold.size == 0 or b.size == 0:
-            return out
-        c = bucket_xyz(b, self.shape)
-        live = np.arange(b.size)
-        if rank is not None:
-            rest = ~self.is_mine(b, rank)
-            out[~rest] = rank
-            live = np.flatnonzero(rest)
-        flat, m = c.reshape(-1), b.size
-        node = np.zeros(b.size, dtype=np.int64)
-        while live.size:
-            nd = node[live]
-            p0, p1, p2 = (self.perm[:, a][nd] for a in range(3))
-            key = ((flat[p0 * m + live] * self.shape[p1] + flat[p1 * m + live])
-                   * self.shape[p2] + flat[p2 * m + live])
-            nxt = np.where(key >= self.threshold[nd], self.child[:, 1][nd],
-                           self.child[:, 0][nd])
-            leaf = nxt < 0
-            out[live[leaf]] = -1 - nxt[leaf]
-            node[live[~leaf]] = nxt[~leaf]
-            live = live[~leaf]
+        if self.threshold.size and b.size:
+            _tree_owner(b, self.shape, self.perm, self.threshold, self.child, out)
         return out
 
     def is_mine(self, buckets: np.ndarray, rank: int) -> np.ndarray:
@@ -176,9 +184,10 @@ class CutTree:
         if key not in self._mine:
             lo = self.box_lo[rank]
             ext = np.maximum(self.box_hi[rank] - lo, 0)
-            mask = np.zeros(int(np.prod(ext)), dtype=bool)
-            d = bucket_xyz(self.owned_buckets(rank), self.shape) - lo[:, None]
-            mask[(d[2] * ext[1] + d[1]) * ext[0] + d[0]] = True
+            mask = np.ones(int(np.prod(ext)), dtype=bool)
+            if self.threshold.size and mask.size:
+                _box_owned(lo, ext, self.shape, self.perm, self.threshold, self.child,
+                           int(rank), mask)
             self._mine[key] = (mask, lo, ext)
         return self._mine[key]
 
@@ -186,8 +195,11 @@ class CutTree:
         """The buckets of ``rank``, ascending: those of its box that the cuts give it
         (kept: the map does not change)."""
         if rank not in self._mine:
-            cand = _box_buckets(self.box_lo[rank], self.box_hi[rank], self.shape)
-            self._mine[rank] = cand[self.owner_of(cand) == rank]
+            mask, lo, ext = self.local_mask(rank)
+            q = np.flatnonzero(mask)
+            nx, ny = int(self.shape[0]), int(self.shape[1])
+            dx, dy, dz = q % ext[0], (q // ext[0]) % ext[1], q // (ext[0] * ext[1])
+            self._mine[rank] = ((lo[2] + dz) * ny + lo[1] + dy) * nx + lo[0] + dx
         return self._mine[rank]
 
     def dense(self) -> np.ndarray:
