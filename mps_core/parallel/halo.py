@@ -100,13 +100,61 @@ def _local_counts(counts, mine: np.ndarray, nbuckets: int) -> np.ndarray:
 
 
 @njit(**SERIAL)
+def _near_foreign(shape, lo, ext, mask, reach):
+    """Flags over the box ``[lo, lo + ext)`` (x fastest) of the buckets with a bucket of
+    another rank within ``reach[a]`` buckets along every axis a (the stencil's cube): the
+    buckets in the grid that ``mask`` does not mark (outside the box: none is marked),
+    spread by a running maximum along x, then y, then z over the box grown by ``reach``."""
+    r0, r1, r2 = reach[0], reach[1], reach[2]
+    e0, e1, e2 = ext[0] + 2 * r0, ext[1] + 2 * r1, ext[2] + 2 * r2
+    grown = np.zeros(e0 * e1 * e2, dtype=np.uint8)
+    for k in range(e2):
+        cz = lo[2] - r2 + k
+        for j in range(e1):
+            cy = lo[1] - r1 + j
+            for i in range(e0):
+                cx = lo[0] - r0 + i
+                if cx < 0 or cx >= shape[0] or cy < 0 or cy >= shape[1] or cz < 0 \
+                        or cz >= shape[2]:
+                    continue
+                dx, dy, dz = i - r0, j - r1, k - r2
+                inside = (0 <= dx < ext[0] and 0 <= dy < ext[1] and 0 <= dz < ext[2])
+                if not inside or not mask[(dz * ext[1] + dy) * ext[0] + dx]:
+                    grown[(k * e1 + j) * e0 + i] = 1
+    spread = np.empty_like(grown)
+    for axis in range(3):
+        r = reach[axis]
+        if r == 0:
+            continue
+        n_along = e0 if axis == 0 else (e1 if axis == 1 else e2)
+        step = 1 if axis == 0 else (e0 if axis == 1 else e0 * e1)
+        for q in range(grown.size):
+            at = (q // step) % n_along
+            hit = 0
+            for t in range(max(0, at - r), min(n_along, at + r + 1)):
+                if grown[q + (t - at) * step]:
+                    hit = 1
+                    break
+            spread[q] = hit
+        grown, spread = spread, grown
+    near = np.zeros(ext[0] * ext[1] * ext[2], dtype=np.uint8)
+    for dz in range(ext[2]):
+        for dy in range(ext[1]):
+            for dx in range(ext[0]):
+                near[(dz * ext[1] + dy) * ext[0] + dx] = \
+                    grown[((dz + r2) * e1 + dy + r1) * e0 + dx + r0]
+    return near
+
+
+@njit(**SERIAL)
 def _foreign_pairs(mine: np.ndarray, shape: np.ndarray, offsets: np.ndarray,
-                   lo: np.ndarray, ext: np.ndarray,
-                   mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                   lo: np.ndarray, ext: np.ndarray, mask: np.ndarray,
+                   near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(owned bucket, neighbour) for every neighbour, at ``offsets`` in the grid of
     ``shape``, of the buckets ``mine`` that the flags ``mask`` over the box
     ``[lo, lo + ext)`` (x fastest) do not mark as this rank's: the buckets another rank
-    owns, where the halo runs. One pass counts, one fills."""
+    owns, where the halo runs. Only the buckets that :func:`_near_foreign` flags in
+    ``near`` are scanned. One pass counts, one fills."""
     nx, ny, nz = shape[0], shape[1], shape[2]
     own = np.empty(0, dtype=np.int64)
     nbr = np.empty(0, dtype=np.int64)
@@ -119,6 +167,8 @@ def _foreign_pairs(mine: np.ndarray, shape: np.ndarray, offsets: np.ndarray,
         for i in range(mine.size):
             b = mine[i]
             bx, by, bz = b % nx, (b // nx) % ny, b // (nx * ny)
+            if not near[((bz - lo[2]) * ext[1] + by - lo[1]) * ext[0] + bx - lo[0]]:
+                continue
             for o in range(offsets.shape[0]):
                 cx, cy, cz = bx + offsets[o, 0], by + offsets[o, 1], bz + offsets[o, 2]
                 if cx < 0 or cx >= nx or cy < 0 or cy >= ny or cz < 0 or cz >= nz:
@@ -183,7 +233,9 @@ class HaloPlan:
         counts = _local_counts(counts, mine, nb)
         mask, lo, ext = owner.local_mask(int(rank), shape)
         offsets = np.asarray(stencil_offsets(shape, layers), dtype=np.int64).reshape(-1, 3)
-        own, nbr = _foreign_pairs(mine, shape, offsets, lo, ext, mask)
+        reach = np.where(shape > 1, int(layers), 0).astype(np.int64)
+        near = _near_foreign(shape, lo, ext, mask, reach)
+        own, nbr = _foreign_pairs(mine, shape, offsets, lo, ext, mask, near)
         other = owner.owner_of(nbr).astype(np.int64)
         send_buckets, send_bucket_counts = _group(other * nb + own, nb, nranks)
         ghost_buckets, ghost_bucket_counts = _group(other * nb + nbr, nb, nranks)
