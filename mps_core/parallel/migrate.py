@@ -42,6 +42,7 @@ from mps_core.parallel.ownermap import (
     as_owner_map,
     bucket_xyz,
     rcb_tree,
+    sfc_splits,
 )
 from mps_core.parallel.partition import partition
 from mps_core.particles import FIELDS, Particles, mark_owned, take_rows
@@ -159,21 +160,25 @@ def partition_owner(bucket: np.ndarray, shape, method: str = "rcb",
                     secondary: np.ndarray | None = None, shares=None) -> OwnerMap:
     """A partition of the bucket grid from the particles every rank holds (collective):
     ``bucket`` and integer ``weight`` per local particle (None: 1 each), ``secondary`` a
-    second integer load per particle, ``shares`` each rank's target share. RCB gives a
-    :class:`~mps_core.parallel.ownermap.CutTree` built from histograms reduced over ranks;
-    SFC and METIS reduce the bucket weights over the grid and give a
-    :class:`~mps_core.parallel.ownermap.DenseOwner`. Both equal
+    second integer load per particle (RCB), ``shares`` each rank's target share. RCB gives
+    a :class:`~mps_core.parallel.ownermap.CutTree` built from histograms reduced over
+    ranks, SFC a :class:`~mps_core.parallel.ownermap.SplitCurve` (the curve's split keys,
+    by bisection over the keys); METIS reduces the bucket weights over the grid and gives
+    a :class:`~mps_core.parallel.ownermap.DenseOwner`. Each equals
     :func:`~mps_core.parallel.partition.partition` of the summed bucket weights."""
     comm = get_comm(comm)
     size = int(comm.Get_size())
     bucket = np.asarray(bucket, dtype=np.int64).reshape(-1)
     shape = np.asarray(shape, dtype=np.int64)
-    if method == "rcb":  # one item per occupied bucket: the tree from the bucket sums
+    if method in ("rcb", "sfc"):  # one item per occupied bucket: from the bucket sums
         occupied, inverse = np.unique(bucket, return_inverse=True)
         w = np.bincount(inverse, weights=weight, minlength=occupied.size)
+        xyz = bucket_xyz(occupied, shape)
+        if method == "sfc":
+            return sfc_splits(xyz, w, shape, size, comm, shares=shares)
         w2 = None if secondary is None else np.bincount(inverse, weights=secondary,
                                                         minlength=occupied.size)
-        return rcb_tree(bucket_xyz(occupied, shape), w, shape, size, comm, w2, shares)
+        return rcb_tree(xyz, w, shape, size, comm, w2, shares)
     nb = int(np.prod(shape))
     weights = bucket_weights(bucket, nb, weight, comm)
     second = None if secondary is None else bucket_weights(bucket, nb, secondary, comm)

@@ -23,7 +23,15 @@ from numba import njit, prange
 
 from mps_core.jit import PARALLEL, SERIAL
 from mps_core.parallel.comm import allreduce, get_comm
-from mps_core.parallel.partition import SECONDARY_SLACK, _shares
+from mps_core.parallel.partition import (
+    SECONDARY_SLACK,
+    _shares,
+    curve_bits,
+    hilbert_coords,
+    hilbert_index,
+    morton_coords,
+    morton_index,
+)
 
 _BIG = np.iinfo(np.int64).max // 4
 
@@ -42,6 +50,28 @@ def bucket_xyz(buckets: np.ndarray, shape) -> np.ndarray:
     b = np.asarray(buckets, dtype=np.int64).reshape(-1)
     nx, ny = int(shape[0]), int(shape[1])
     return np.stack([b % nx, (b // nx) % ny, b // (nx * ny)])
+
+
+def _box_buckets(lo: np.ndarray, hi: np.ndarray, shape: np.ndarray) -> np.ndarray:
+    """The buckets of the box ``[lo, hi)``, ascending."""
+    if np.any(hi <= lo):
+        return np.zeros(0, dtype=np.int64)
+    x = np.arange(lo[0], hi[0], dtype=np.int64)
+    y = np.arange(lo[1], hi[1], dtype=np.int64)
+    z = np.arange(lo[2], hi[2], dtype=np.int64)
+    nx, ny = int(shape[0]), int(shape[1])
+    return ((z[:, None, None] * ny + y[None, :, None]) * nx + x[None, None, :]).reshape(-1)
+
+
+def _in_mask(owner, buckets: np.ndarray, rank: int) -> np.ndarray:
+    """Whether each of ``buckets`` is flagged in ``owner.local_mask(rank)``."""
+    b = np.asarray(buckets, dtype=np.int64).reshape(-1)
+    mask, lo, ext = owner.local_mask(int(rank), owner.shape)
+    d = bucket_xyz(b, owner.shape) - lo[:, None]
+    out = np.all((d >= 0) & (d < ext[:, None]), axis=0)
+    idx = np.flatnonzero(out)
+    out[idx] = mask[(d[2, idx] * ext[1] + d[1, idx]) * ext[0] + d[0, idx]]
+    return out
 
 
 @dataclass(eq=False)
@@ -167,15 +197,9 @@ class CutTree:
 
     def is_mine(self, buckets: np.ndarray, rank: int) -> np.ndarray:
         """Whether ``rank`` owns each of ``buckets`` (a lookup in the mask over its box)."""
-        b = np.asarray(buckets, dtype=np.int64).reshape(-1)
         if self.threshold.size == 0:
-            return np.ones(b.size, dtype=bool)
-        mask, lo, ext = self.local_mask(int(rank), self.shape)
-        d = bucket_xyz(b, self.shape) - lo[:, None]
-        out = np.all((d >= 0) & (d < ext[:, None]), axis=0)
-        idx = np.flatnonzero(out)
-        out[idx] = mask[(d[2, idx] * ext[1] + d[1, idx]) * ext[0] + d[0, idx]]
-        return out
+            return np.ones(np.size(buckets), dtype=bool)
+        return _in_mask(self, buckets, rank)
 
     def local_mask(self, rank: int, shape=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Flags over ``rank``'s box (x fastest) of the buckets it owns, the box's corner
@@ -225,12 +249,184 @@ class CutTree:
     __hash__ = None
 
 
-OwnerMap = DenseOwner | CutTree
+CURVE_INDEX = {"hilbert": hilbert_index, "morton": morton_index}
+CURVE_COORDS = {"hilbert": hilbert_coords, "morton": morton_coords}
+
+
+def _key_blocks(a: int, b: int, n: int) -> list[tuple[int, int]]:
+    """The keys ``[a, b)`` of a curve over n axes as aligned blocks (first key, level): a
+    block of level j holds 2^(n j) consecutive keys, which a Hilbert or Morton curve
+    spends in one cube of side 2^j."""
+    out = []
+    while a < b:
+        j = 0
+        while a % (1 << (n * (j + 1))) == 0 and a + (1 << (n * (j + 1))) <= b:
+            j += 1
+        out.append((a, j))
+        a += 1 << (n * j)
+    return out
+
+
+def _block_boxes(a: int, b: int, shape: np.ndarray, curve: str) -> list[tuple]:
+    """The grid's part of each cube of the keys ``[a, b)``: (lo, hi) boxes of buckets."""
+    axes, _ = curve_bits(shape)
+    blocks = _key_blocks(int(a), int(b), len(axes))
+    if not blocks:
+        return []
+    first = CURVE_COORDS[curve](np.array([k for k, _ in blocks], dtype=np.int64), shape)
+    boxes = []
+    for q, (_, j) in enumerate(blocks):
+        lo, hi = np.zeros(3, np.int64), np.ones(3, np.int64)
+        for ax in axes:
+            lo[ax] = (first[ax, q] >> j) << j
+            hi[ax] = min(int(lo[ax]) + (1 << j), int(shape[ax]))
+        if np.all(hi > lo):
+            boxes.append((lo, hi))
+    return boxes
+
+
+def _grid_count_below(keys: np.ndarray, shape: np.ndarray, curve: str) -> np.ndarray:
+    """How many buckets of the grid lie at curve positions <= each of ``keys``."""
+    return np.array([sum(int(np.prod(hi - lo)) for lo, hi in
+                         _block_boxes(0, int(k) + 1, shape, curve)) if k >= 0 else 0
+                     for k in keys], dtype=np.float64)
+
+
+@dataclass(eq=False)
+class SplitCurve:
+    """A space-filling-curve partition as its ``nranks - 1`` split keys: rank r owns the
+    buckets at curve positions ``splits[r-1] <= key < splits[r]``."""
+
+    shape: np.ndarray
+    nranks: int
+    curve: str
+    splits: np.ndarray
+    _mine: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def nbuckets(self) -> int:
+        return int(np.prod(self.shape))
+
+    def owner_of(self, buckets: np.ndarray, rank: int | None = None) -> np.ndarray:
+        """Rank of each of ``buckets`` (``rank``: unused, as :meth:`DenseOwner.owner_of`)."""
+        b = np.asarray(buckets, dtype=np.int64).reshape(-1)
+        keys = CURVE_INDEX[self.curve](bucket_xyz(b, self.shape), self.shape)
+        return np.searchsorted(self.splits, keys, side="right").astype(np.int32)
+
+    def owned_buckets(self, rank: int) -> np.ndarray:
+        """The buckets of ``rank``, ascending: the grid's part of the cubes that its range
+        of keys covers (kept)."""
+        if rank not in self._mine:
+            _, bits = curve_bits(self.shape)
+            n = len(curve_bits(self.shape)[0])
+            a = int(self.splits[rank - 1]) if rank > 0 else 0
+            b = int(self.splits[rank]) if rank < self.nranks - 1 else 1 << (n * bits)
+            parts = [_box_buckets(lo, hi, self.shape)
+                     for lo, hi in _block_boxes(a, b, self.shape, self.curve)]
+            self._mine[rank] = np.sort(np.concatenate(parts)) if parts else \
+                np.zeros(0, dtype=np.int64)
+        return self._mine[rank]
+
+    def local_mask(self, rank: int, shape=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Flags over the box of ``rank``'s buckets (as :meth:`CutTree.local_mask`)."""
+        key = ("mask", rank)
+        if key not in self._mine:
+            mine = self.owned_buckets(rank)
+            c = bucket_xyz(mine, self.shape)
+            lo = c.min(axis=1) if mine.size else np.zeros(3, np.int64)
+            ext = c.max(axis=1) + 1 - lo if mine.size else np.zeros(3, np.int64)
+            mask = np.zeros(int(np.prod(ext)), dtype=bool)
+            d = c - lo[:, None]
+            mask[(d[2] * ext[1] + d[1]) * ext[0] + d[0]] = True
+            self._mine[key] = (mask, lo, ext)
+        return self._mine[key]
+
+    def is_mine(self, buckets: np.ndarray, rank: int) -> np.ndarray:
+        """Whether ``rank`` owns each of ``buckets`` (a lookup in the mask over its box)."""
+        return _in_mask(self, buckets, rank)
+
+    def dense(self) -> np.ndarray:
+        """``owner[nbuckets]`` (for tests and small grids)."""
+        return self.owner_of(np.arange(self.nbuckets, dtype=np.int64))
+
+    def _parts(self) -> tuple[np.ndarray, ...]:
+        return (self.shape, np.array([self.nranks, 1 if self.curve == "hilbert" else 2]),
+                self.splits)
+
+    def checksum(self) -> int:
+        """CRC of the split keys (ranks compare it)."""
+        crc = 0
+        for a in self._parts():
+            crc = zlib.crc32(np.ascontiguousarray(a, dtype=np.int64).tobytes(), crc)
+        return crc
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, SplitCurve) and all(
+            a.shape == b.shape and np.array_equal(a, b)
+            for a, b in zip(self._parts(), other._parts(), strict=True))
+
+    __hash__ = None
+
+
+def sfc_splits(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=None,
+               curve: str = "hilbert", shares=None) -> SplitCurve:
+    """The curve partition of :func:`~mps_core.parallel.partition.partition_sfc` from
+    weighted items held across ranks (collective): each split is the smallest key whose
+    weight up to it reaches the rank's cumulative share, moved past that bucket when the
+    cut after it is nearer, found by bisection over the keys (one ``Allreduce`` of the
+    ``nranks - 1`` partial sums per bit of the key). No weight at all: one per bucket of
+    the grid, counted from the curve's cubes, as the serial partition does."""
+    comm = get_comm(comm)
+    shape = _shape3(shape)
+    nranks = int(nranks)
+    if curve not in CURVE_INDEX:
+        raise ValueError(f"unknown curve {curve!r}; choose from {sorted(CURVE_INDEX)}")
+    share = np.cumsum(_shares(shares, nranks))
+    c = np.asarray(coords, dtype=np.int64).reshape(3, -1)
+    w = np.asarray(weight, dtype=np.float64).reshape(-1)
+    if w.size != c.shape[1]:
+        raise ValueError(f"{w.size} weights for {c.shape[1]} items")
+    if np.any(w < 0) or not np.all(np.isfinite(w)):
+        raise ValueError("bucket weights must be finite and >= 0")
+    if nranks == 1:
+        return SplitCurve(shape, 1, curve, np.zeros(0, dtype=np.int64))
+    keep = w > 0
+    keys = CURVE_INDEX[curve](c[:, keep], shape)
+    order = np.argsort(keys, kind="stable")
+    keys, cum = keys[order], np.cumsum(w[keep][order])
+    axes, bits = curve_bits(shape)
+    kmax = 1 << (len(axes) * bits)
+    total = float(allreduce(np.array([cum[-1] if cum.size else 0.0]), "sum", comm)[0])
+
+    def upto(k: np.ndarray) -> np.ndarray:  # weight at keys <= k, over all ranks
+        i = np.searchsorted(keys, k, side="right")
+        return allreduce(np.where(i > 0, cum[np.maximum(i - 1, 0)] if cum.size else 0.0,
+                                  0.0).astype(np.float64), "sum", comm)
+
+    if total <= 0.0:
+        total = float(np.prod(shape))
+
+        def upto(k: np.ndarray) -> np.ndarray:  # noqa: F811 (one per bucket of the grid)
+            return _grid_count_below(k, shape, curve)
+
+    target = total * share[:-1] / share[-1]
+    lo = np.zeros(nranks - 1, dtype=np.int64)
+    hi = np.full(nranks - 1, kmax - 1, dtype=np.int64)
+    while np.any(lo < hi):  # the same on every rank: the sums are reduced
+        mid = (lo + hi) // 2
+        reach = upto(mid) >= target
+        hi, lo = np.where(reach, mid, hi), np.where(reach, lo, mid + 1)
+    at, below = upto(lo), upto(lo - 1)
+    split = np.where(at < target, kmax, np.where(target - below <= at - target, lo, lo + 1))
+    return SplitCurve(shape, nranks, curve, np.maximum.accumulate(split).astype(np.int64))
+
+
+OwnerMap = DenseOwner | CutTree | SplitCurve
 
 
 def as_owner_map(owner) -> OwnerMap:
     """An owner map as it is, or an owner array wrapped in :class:`DenseOwner`."""
-    if isinstance(owner, (DenseOwner, CutTree)):
+    if isinstance(owner, (DenseOwner, CutTree, SplitCurve)):
         return owner
     return DenseOwner(np.asarray(owner))
 

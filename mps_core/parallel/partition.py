@@ -11,7 +11,8 @@ rank that calls it with the same weights.
   ``k1 = k // 2``; so ``nranks`` need not be a power of two, and the cut runs through a
   bucket plane in a staircase (whole rows of the plane) rather than between planes.
 - :func:`partition_sfc`: buckets ordered along a Hilbert (default) or Morton curve and cut
-  into ``nranks`` contiguous chunks of equal weight.
+  into ``nranks`` contiguous chunks of equal weight (the split keys of
+  :func:`~mps_core.parallel.ownermap.sfc_splits` on one rank).
 - :func:`partition_metis`: METIS on the bucket graph (3^d stencil), if ``pymetis`` is
   installed (an optional extra, not a dependency).
 
@@ -106,14 +107,19 @@ def _active_axes(shape) -> list[int]:
     return axes or [0]
 
 
-def hilbert_key(shape) -> np.ndarray:
-    """Position of every bucket along a Hilbert curve over the smallest power-of-two box
-    holding the grid (Skilling's transpose algorithm, over the axes longer than one)."""
+def curve_bits(shape) -> tuple[list[int], int]:
+    """The curve's axes (those longer than one) and its bits per axis: it runs over the
+    smallest power-of-two box that holds the grid."""
     axes = _active_axes(shape)
-    coords = bucket_coords(shape)[axes]
+    return axes, max(1, int(np.ceil(np.log2(max(int(shape[a]) for a in axes)))))
+
+
+def hilbert_index(coords: np.ndarray, shape) -> np.ndarray:
+    """Position along a Hilbert curve of buckets at ``coords[3, m]`` (Skilling's
+    transpose algorithm, over the axes longer than one)."""
+    axes, bits = curve_bits(shape)
     n = len(axes)
-    bits = max(1, int(np.ceil(np.log2(max(int(shape[a]) for a in axes)))))
-    x = [coords[i].copy() for i in range(n)]
+    x = [np.asarray(coords[a], dtype=np.int64).copy() for a in axes]
     # inverse undo excess work
     q = 1 << (bits - 1)
     while q > 1:
@@ -138,12 +144,61 @@ def hilbert_key(shape) -> np.ndarray:
     return _interleave(x, bits)
 
 
+def hilbert_coords(keys: np.ndarray, shape) -> np.ndarray:
+    """Bucket coordinates ``(3, m)`` of positions along the Hilbert curve of
+    :func:`hilbert_index` (its inverse; Skilling's transpose-to-axes)."""
+    axes, bits = curve_bits(shape)
+    n = len(axes)
+    x = _deinterleave(np.asarray(keys, dtype=np.int64), n, bits)
+    # Gray decode
+    t = x[n - 1] >> 1
+    for i in range(n - 1, 0, -1):
+        x[i] ^= x[i - 1]
+    x[0] ^= t
+    # undo excess work
+    q = 2
+    while q != 2 << (bits - 1):
+        p = q - 1
+        for i in range(n - 1, -1, -1):
+            hit = (x[i] & q) != 0
+            x[0] = np.where(hit, x[0] ^ p, x[0])
+            t = np.where(hit, 0, (x[0] ^ x[i]) & p)
+            x[0] ^= t
+            x[i] ^= t
+        q <<= 1
+    return _place(x, axes, keys)
+
+
+def morton_index(coords: np.ndarray, shape) -> np.ndarray:
+    """Position along a Morton (Z-order) curve (bit interleaving) of buckets at
+    ``coords[3, m]``."""
+    axes, bits = curve_bits(shape)
+    return _interleave([np.asarray(coords[a], dtype=np.int64) for a in axes], bits)
+
+
+def morton_coords(keys: np.ndarray, shape) -> np.ndarray:
+    """Bucket coordinates ``(3, m)`` of positions along the Morton curve."""
+    axes, bits = curve_bits(shape)
+    return _place(_deinterleave(np.asarray(keys, dtype=np.int64), len(axes), bits), axes,
+                  keys)
+
+
+def _place(x: list[np.ndarray], axes: list[int], keys) -> np.ndarray:
+    out = np.zeros((3, np.size(keys)), dtype=np.int64)
+    for i, a in enumerate(axes):
+        out[a] = x[i]
+    return out
+
+
+def hilbert_key(shape) -> np.ndarray:
+    """Position of every bucket along a Hilbert curve over the smallest power-of-two box
+    holding the grid (:func:`hilbert_index` of every bucket)."""
+    return hilbert_index(bucket_coords(shape), shape)
+
+
 def morton_key(shape) -> np.ndarray:
     """Position of every bucket along a Morton (Z-order) curve (bit interleaving)."""
-    axes = _active_axes(shape)
-    coords = bucket_coords(shape)[axes]
-    bits = max(1, int(np.ceil(np.log2(max(int(shape[a]) for a in axes)))))
-    return _interleave([coords[i] for i in range(len(axes))], bits)
+    return morton_index(bucket_coords(shape), shape)
 
 
 def _interleave(x: list[np.ndarray], bits: int) -> np.ndarray:
@@ -155,37 +210,34 @@ def _interleave(x: list[np.ndarray], bits: int) -> np.ndarray:
     return key
 
 
+def _deinterleave(key: np.ndarray, n: int, bits: int) -> list[np.ndarray]:
+    """The n coordinates whose bits :func:`_interleave` gave ``key``."""
+    x = [np.zeros_like(key) for _ in range(n)]
+    for level in range(bits):
+        for i in range(n):
+            x[i] |= ((key >> (level * n + n - 1 - i)) & 1) << level
+    return x
+
+
 CURVES: dict[str, Callable[[np.ndarray], np.ndarray]] = {"hilbert": hilbert_key,
                                                          "morton": morton_key}
-
-
-@lru_cache(maxsize=8)
-def _curve_order(shape: tuple[int, int, int], curve: str) -> np.ndarray:
-    order = np.argsort(CURVES[curve](np.asarray(shape)), kind="stable")
-    order.setflags(write=False)
-    return order
 
 
 def partition_sfc(weights, shape, nranks: int, curve: str = "hilbert",
                   shares=None) -> np.ndarray:
     """Buckets along a space-filling curve (``"hilbert"`` or ``"morton"``) cut into
     ``nranks`` contiguous chunks of equal weight, or of weights in proportion to
-    ``shares``; returns ``owner[nbuckets]``."""
+    ``shares``, each cut at the nearest bucket boundary (a grid without weight: one per
+    bucket); returns ``owner[nbuckets]``. It is
+    :func:`~mps_core.parallel.ownermap.sfc_splits` on one rank, one item per bucket."""
+    from mps_core.parallel.comm import SerialComm
+    from mps_core.parallel.ownermap import sfc_splits
+
     w, shape = _check(weights, shape, nranks)
-    share = np.cumsum(_shares(shares, nranks))
     if curve not in CURVES:
         raise ValueError(f"unknown curve {curve!r}; choose from {sorted(CURVES)}")
-    order = _curve_order(tuple(int(s) for s in shape), curve)
-    ws = w[order]
-    if ws.sum() <= 0.0:
-        ws = np.ones_like(ws)
-    cum = np.cumsum(ws)
-    cuts = np.array([_nearest_cut(cum, cum[-1] * share[r - 1] / share[-1])
-                     for r in range(1, nranks)], dtype=np.int64)
-    cuts = np.maximum.accumulate(cuts) if cuts.size else cuts
-    owner = np.empty(w.size, dtype=np.int32)
-    owner[order] = np.searchsorted(cuts, np.arange(w.size), side="right").astype(np.int32)
-    return owner
+    return sfc_splits(bucket_coords(shape), w, shape, nranks, SerialComm(), curve,
+                      shares).dense()
 
 
 def bucket_graph(shape) -> tuple[np.ndarray, np.ndarray]:

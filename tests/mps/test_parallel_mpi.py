@@ -190,7 +190,17 @@ def test_a_cut_tree_from_each_ranks_particles_equals_the_serial_rcb_of_the_summe
     skewed = {k: v for k, v in result.items() if k.endswith("rcb_skewed_start")}
     assert len(skewed) == 2
     for name, case in skewed.items():
-        assert case["same_as_serial"], name
+        assert case["same_as_serial"] and case["owner_map"] == "CutTree", name
+
+
+@pytest.mark.parametrize("nprocs", RANKS)
+def test_split_keys_from_each_ranks_particles_equal_the_serial_sfc_of_the_summed_weights(
+        nprocs):
+    result = run_mpi("rebalance", nprocs)
+    skewed = {k: v for k, v in result.items() if k.endswith("sfc_skewed_start")}
+    assert len(skewed) == 2
+    for name, case in skewed.items():
+        assert case["same_as_serial"] and case["owner_map"] == "SplitCurve", name
 
 
 @pytest.mark.parametrize("nprocs", RANKS)

@@ -1,7 +1,8 @@
 """Owner maps (serial): the RCB cut tree built from histograms gives every bucket the rank
 that a direct sort of the documented bisection rule gives, from particles as from bucket
-sums; each rank's bucket list is exactly its part; the tree's size follows the rank count,
-not the grid. (The same tree from particles spread over ranks: test_parallel_mpi.)"""
+sums; the SFC split keys found by bisection give the chunks of a direct sort along the
+curve; each rank's bucket list is exactly its part; the maps' sizes follow the rank count,
+not the grid. (The same maps from particles spread over ranks: test_parallel_mpi.)"""
 
 from __future__ import annotations
 
@@ -9,8 +10,23 @@ import numpy as np
 import pytest
 
 from mps_core.parallel import HaloPlan
-from mps_core.parallel.ownermap import CutTree, DenseOwner, as_owner_map, bucket_xyz, rcb_tree
-from mps_core.parallel.partition import SECONDARY_SLACK, bucket_coords
+from mps_core.parallel.ownermap import (
+    CutTree,
+    DenseOwner,
+    SplitCurve,
+    as_owner_map,
+    bucket_xyz,
+    rcb_tree,
+    sfc_splits,
+)
+from mps_core.parallel.partition import (
+    SECONDARY_SLACK,
+    bucket_coords,
+    hilbert_coords,
+    hilbert_key,
+    morton_coords,
+    morton_key,
+)
 
 
 def rcb_by_sorting(w, shape, nranks, w2=None, shares=None):
@@ -148,3 +164,60 @@ def test_owner_arrays_are_wrapped_and_maps_pass_through():
         rcb_tree(bucket_coords((4, 1, 1)), np.ones(3), (4, 1, 1), 2)
     with pytest.raises(ValueError, match=">= 0"):
         rcb_tree(bucket_coords((4, 1, 1)), -np.ones(4), (4, 1, 1), 2)
+
+
+def sfc_by_sorting(w, shape, nranks, curve, shares=None):
+    """Chunks of the documented rule done directly: buckets sorted along the curve, each
+    cut at the nearest bucket boundary to the cumulative share (no weight: one per bucket)."""
+    key = (hilbert_key if curve == "hilbert" else morton_key)(np.asarray(shape))
+    order = np.argsort(key)
+    ws = w[order] if w.sum() > 0 else np.ones(w.size)
+    cum = np.cumsum(ws)
+    share = np.cumsum(np.ones(nranks) if shares is None else shares)
+    cuts = []
+    for r in range(1, nranks):
+        target = cum[-1] * share[r - 1] / share[-1]
+        i = int(np.searchsorted(cum, target))
+        if i >= cum.size:
+            cuts.append(cum.size)
+            continue
+        below = cum[i - 1] if i > 0 else 0.0
+        cuts.append(i if target - below <= cum[i] - target else i + 1)
+    cuts = np.maximum.accumulate(np.array(cuts, dtype=np.int64))
+    owner = np.empty(w.size, dtype=np.int32)
+    owner[order] = np.searchsorted(cuts, np.arange(w.size), side="right")
+    return owner
+
+
+@pytest.mark.parametrize("curve", ["hilbert", "morton"])
+def test_curve_positions_decode_to_their_buckets(curve):
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        shape = tuple(int(v) for v in rng.integers(1, 23, 3))
+        key = (hilbert_key if curve == "hilbert" else morton_key)(np.asarray(shape))
+        coords = (hilbert_coords if curve == "hilbert" else morton_coords)(key, shape)
+        assert np.array_equal(coords, bucket_coords(shape))
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_split_keys_give_the_chunks_of_a_direct_sort_along_the_curve(seed):
+    rng = np.random.default_rng(seed)
+    shape = tuple(int(v) for v in rng.integers(1, 13, 3))
+    w = weights(shape, rng, fill=rng.uniform(0.05, 1.0)) if seed % 5 else \
+        np.zeros(int(np.prod(shape)))  # no weight: one per bucket
+    nranks = int(rng.integers(2, 9))
+    curve = "hilbert" if seed % 2 else "morton"
+    shares = rng.uniform(0.5, 2.0, nranks) if seed % 3 == 0 else None
+    split = sfc_splits(bucket_coords(shape), w, shape, nranks, curve=curve, shares=shares)
+    owner = split.dense()
+    assert np.array_equal(owner, sfc_by_sorting(w, shape, nranks, curve, shares))
+    assert split.splits.size == nranks - 1  # the map: one key per cut
+    for r in range(nranks):  # each rank's buckets from the curve's cubes of its keys
+        assert np.array_equal(split.owned_buckets(r), np.flatnonzero(owner == r))
+        assert np.array_equal(split.is_mine(np.arange(owner.size), r), owner == r)
+    plan = HaloPlan.build(shape, split, 0, nranks, np.ones(owner.size, dtype=np.int64))
+    dense = HaloPlan.build(shape, DenseOwner(owner), 0, nranks,
+                           np.ones(owner.size, dtype=np.int64))
+    assert np.array_equal(plan.send_buckets, dense.send_buckets)
+    assert np.array_equal(plan.ghost_buckets, dense.ghost_buckets)
+    assert isinstance(as_owner_map(split), SplitCurve)

@@ -46,9 +46,11 @@ def skewed_start(comm, rank, method, dim):
         "bound": max(THRESHOLD, balance_bound(weights, size, method)),
         "measured_after": float(load.max() / load.mean() - 1.0),
         "imbalance_of_owner": imbalance(weights, bal.owner.dense(), size),
-        # the cut tree built from each rank's particles equals the serial RCB of the sums
-        "same_as_serial": bool(method != "rcb" or np.array_equal(
+        # the cut tree (split keys) built from each rank's particles equals the serial
+        # RCB (SFC) of the sums
+        "same_as_serial": bool(np.array_equal(
             bal.owner.dense(), partition(weights, grid.shape, size, method))),
+        "owner_map": type(bal.owner).__name__,
         "repartitioned": bal.repartitioned,
         "moved": bal.moved,
         "conserved": conserved(comm, p, x.shape[0]),
