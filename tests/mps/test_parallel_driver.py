@@ -318,7 +318,9 @@ def test_a_rank_that_stays_slower_gets_less_work_before_particles_move_the_halo_
     fast, slow = end["owned"]
     scale_fast, scale_slow = result["scales"]
     assert scale_slow > 1.2 * scale_fast, result["scales"]
-    assert fast > 1.2 * slow, end["owned"]  # measured 1.34-1.45 in six runs
+    # measured 1.37-1.49 in eight runs, 1.15-1.37 in five with cold numba caches (the
+    # first calibrations then hold compile time); 1.006 without the trigger
+    assert fast > 1.1 * slow, end["owned"]
     assert sum(end["owned"]) == sum(start["owned"])
 
 
