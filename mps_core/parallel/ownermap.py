@@ -9,8 +9,12 @@ where a node has 32 GB). :func:`rcb_tree` builds it from the particles each rank
 by histograms of their weights reduced over ranks (``O(log2 nranks)`` rounds of
 ``Allreduce``, each of a few grid lengths per cut), and it gives the owner array of
 :func:`~mps_core.parallel.partition.partition_rcb` for the same bucket weights (which is
-this function on one rank with one item per bucket). :class:`DenseOwner` wraps an owner
-array (the SFC and METIS partitions, a partition set by hand).
+this function on one rank with one item per bucket). :class:`SplitCurve` holds a
+space-filling-curve partition as its ``nranks - 1`` split keys (:func:`sfc_splits`: a
+bisection over the keys with the partial sums reduced over ranks; a rank's buckets from
+the curve's cubes of its key range), the owner array of
+:func:`~mps_core.parallel.partition.partition_sfc`. :class:`DenseOwner` wraps an owner
+array (METIS, a partition set by hand).
 """
 
 from __future__ import annotations
