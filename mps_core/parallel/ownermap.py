@@ -166,8 +166,29 @@ def _box_owned(lo, ext, shape, perm, threshold, child, rank, mask):
                              child) == rank
 
 
+class _ByParts:
+    """Checksum and equality of a compact owner map from the arrays that define it
+    (``_parts``): ranks compare the checksum, every rank must use the same partition."""
+
+    def _parts(self) -> tuple[np.ndarray, ...]:
+        raise NotImplementedError
+
+    def checksum(self) -> int:
+        crc = 0
+        for a in self._parts():
+            crc = zlib.crc32(np.ascontiguousarray(a, dtype=np.int64).tobytes(), crc)
+        return crc
+
+    def __eq__(self, other) -> bool:
+        return type(other) is type(self) and all(
+            a.shape == b.shape and np.array_equal(a, b)
+            for a, b in zip(self._parts(), other._parts(), strict=True))
+
+    __hash__ = None
+
+
 @dataclass(eq=False)
-class CutTree:
+class CutTree(_ByParts):
     """The cuts of a recursive coordinate bisection of the bucket grid.
 
     Node ``i`` orders its buckets by ``key = (c[a0] n1 + c[a1]) n2 + c[a2]`` with
@@ -238,19 +259,6 @@ class CutTree:
     def _parts(self) -> tuple[np.ndarray, ...]:
         return (self.shape, np.array([self.nranks]), self.perm, self.threshold, self.child)
 
-    def checksum(self) -> int:
-        """CRC of the cuts (ranks compare it: every rank must use the same partition)."""
-        crc = 0
-        for a in self._parts():
-            crc = zlib.crc32(np.ascontiguousarray(a, dtype=np.int64).tobytes(), crc)
-        return crc
-
-    def __eq__(self, other) -> bool:
-        return isinstance(other, CutTree) and all(
-            a.shape == b.shape and np.array_equal(a, b)
-            for a, b in zip(self._parts(), other._parts(), strict=True))
-
-    __hash__ = None
 
 
 CURVE_INDEX = {"hilbert": hilbert_index, "morton": morton_index}
@@ -297,7 +305,7 @@ def _grid_count_below(keys: np.ndarray, shape: np.ndarray, curve: str) -> np.nda
 
 
 @dataclass(eq=False)
-class SplitCurve:
+class SplitCurve(_ByParts):
     """A space-filling-curve partition as its ``nranks - 1`` split keys: rank r owns the
     buckets at curve positions ``splits[r-1] <= key < splits[r]``."""
 
@@ -357,19 +365,6 @@ class SplitCurve:
         return (self.shape, np.array([self.nranks, 1 if self.curve == "hilbert" else 2]),
                 self.splits)
 
-    def checksum(self) -> int:
-        """CRC of the split keys (ranks compare it)."""
-        crc = 0
-        for a in self._parts():
-            crc = zlib.crc32(np.ascontiguousarray(a, dtype=np.int64).tobytes(), crc)
-        return crc
-
-    def __eq__(self, other) -> bool:
-        return isinstance(other, SplitCurve) and all(
-            a.shape == b.shape and np.array_equal(a, b)
-            for a, b in zip(self._parts(), other._parts(), strict=True))
-
-    __hash__ = None
 
 
 def sfc_splits(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=None,
