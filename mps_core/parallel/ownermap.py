@@ -167,8 +167,23 @@ def _box_owned(lo, ext, shape, perm, threshold, child, rank, mask):
 
 
 class _ByParts:
-    """Checksum and equality of a compact owner map from the arrays that define it
-    (``_parts``): ranks compare the checksum, every rank must use the same partition."""
+    """What a compact owner map (``shape``, ``owner_of``) shares: the bucket count, the
+    owner array for tests and small grids (the global array such a map exists to avoid),
+    and checksum and equality from the arrays that define it (``_parts``): ranks compare
+    the checksum, every rank must use the same partition."""
+
+    shape: np.ndarray
+
+    @property
+    def nbuckets(self) -> int:
+        return int(np.prod(self.shape))
+
+    def owner_of(self, buckets: np.ndarray, rank: int | None = None) -> np.ndarray:
+        raise NotImplementedError
+
+    def dense(self) -> np.ndarray:
+        """``owner[nbuckets]``."""
+        return self.owner_of(np.arange(self.nbuckets, dtype=np.int64))
 
     def _parts(self) -> tuple[np.ndarray, ...]:
         raise NotImplementedError
@@ -206,10 +221,6 @@ class CutTree(_ByParts):
     box_lo: np.ndarray
     box_hi: np.ndarray
     _mine: dict = field(default_factory=dict, repr=False)
-
-    @property
-    def nbuckets(self) -> int:
-        return int(np.prod(self.shape))
 
     def owner_of(self, buckets: np.ndarray, rank: int | None = None) -> np.ndarray:
         """Rank of each of ``buckets``: a descent of ``ceil(log2 nranks)`` levels per
@@ -251,11 +262,6 @@ class CutTree(_ByParts):
             self._mine[rank] = ((lo[2] + dz) * ny + lo[1] + dy) * nx + lo[0] + dx
         return self._mine[rank]
 
-    def dense(self) -> np.ndarray:
-        """``owner[nbuckets]`` (for tests and small grids: the global array this class
-        exists to avoid)."""
-        return self.owner_of(np.arange(self.nbuckets, dtype=np.int64))
-
     def _parts(self) -> tuple[np.ndarray, ...]:
         return (self.shape, np.array([self.nranks]), self.perm, self.threshold, self.child)
 
@@ -263,6 +269,17 @@ class CutTree(_ByParts):
 
 CURVE_INDEX = {"hilbert": hilbert_index, "morton": morton_index}
 CURVE_COORDS = {"hilbert": hilbert_coords, "morton": morton_coords}
+
+
+def _items(coords, weight) -> tuple[np.ndarray, np.ndarray]:
+    """Items' coordinates ``(3, m)`` and weights, checked (finite, >= 0, one per item)."""
+    c = np.asarray(coords, dtype=np.int64).reshape(3, -1)
+    w = np.asarray(weight, dtype=np.float64).reshape(-1)
+    if w.size != c.shape[1]:
+        raise ValueError(f"{w.size} weights for {c.shape[1]} items")
+    if np.any(w < 0) or not np.all(np.isfinite(w)):
+        raise ValueError("bucket weights must be finite and >= 0")
+    return c, w
 
 
 def _key_blocks(a: int, b: int, n: int) -> list[tuple[int, int]]:
@@ -315,10 +332,6 @@ class SplitCurve(_ByParts):
     splits: np.ndarray
     _mine: dict = field(default_factory=dict, repr=False)
 
-    @property
-    def nbuckets(self) -> int:
-        return int(np.prod(self.shape))
-
     def owner_of(self, buckets: np.ndarray, rank: int | None = None) -> np.ndarray:
         """Rank of each of ``buckets`` (``rank``: unused, as :meth:`DenseOwner.owner_of`)."""
         b = np.asarray(buckets, dtype=np.int64).reshape(-1)
@@ -357,10 +370,6 @@ class SplitCurve(_ByParts):
         """Whether ``rank`` owns each of ``buckets`` (a lookup in the mask over its box)."""
         return _in_mask(self, buckets, rank)
 
-    def dense(self) -> np.ndarray:
-        """``owner[nbuckets]`` (for tests and small grids)."""
-        return self.owner_of(np.arange(self.nbuckets, dtype=np.int64))
-
     def _parts(self) -> tuple[np.ndarray, ...]:
         return (self.shape, np.array([self.nranks, 1 if self.curve == "hilbert" else 2]),
                 self.splits)
@@ -381,12 +390,7 @@ def sfc_splits(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=
     if curve not in CURVE_INDEX:
         raise ValueError(f"unknown curve {curve!r}; choose from {sorted(CURVE_INDEX)}")
     share = np.cumsum(_shares(shares, nranks))
-    c = np.asarray(coords, dtype=np.int64).reshape(3, -1)
-    w = np.asarray(weight, dtype=np.float64).reshape(-1)
-    if w.size != c.shape[1]:
-        raise ValueError(f"{w.size} weights for {c.shape[1]} items")
-    if np.any(w < 0) or not np.all(np.isfinite(w)):
-        raise ValueError("bucket weights must be finite and >= 0")
+    c, w = _items(coords, weight)
     if nranks == 1:
         return SplitCurve(shape, 1, curve, np.zeros(0, dtype=np.int64))
     keep = w > 0
@@ -528,12 +532,7 @@ def rcb_tree(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=No
     if nranks < 1:
         raise ValueError(f"nranks must be >= 1, got {nranks}")
     share = _shares(shares, nranks)
-    c = np.asarray(coords, dtype=np.int64).reshape(3, -1)
-    w = np.asarray(weight, dtype=np.float64).reshape(-1)
-    if w.size != c.shape[1]:
-        raise ValueError(f"{w.size} weights for {c.shape[1]} items")
-    if np.any(w < 0) or not np.all(np.isfinite(w)):
-        raise ValueError("bucket weights must be finite and >= 0")
+    c, w = _items(coords, weight)
     weights = [w]
     if secondary is not None:
         w2 = np.asarray(secondary, dtype=np.float64).reshape(-1)
