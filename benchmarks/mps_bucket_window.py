@@ -17,7 +17,6 @@ same calls over the global grid, so two trees compare side by side.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -89,10 +88,10 @@ def main(argv: list[str] | None = None) -> int:
               "machine": {"node": platform.node(), "cpus": os.cpu_count(),
                           "python": platform.python_version()},
               "threads": int(os.environ["NUMBA_NUM_THREADS"]), "rows": rows}
+    from swe_stage.atomic import write_json_atomic
+
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    tmp.replace(args.out)
+    write_json_atomic(args.out, result)
     for r in rows:
         print(f"box x{r['factor']:g}: grid {r['grid_buckets']:,} buckets, window "
               f"{r['window_buckets']:,}; resort {r['resort_ms']:.2f} ms, list "

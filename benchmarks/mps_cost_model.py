@@ -282,10 +282,10 @@ def main(argv: list[str] | None = None) -> int:
                                            "refreshes": REFRESH_BYTES},
               "measured": costs, "scaling_started": scaling.get("started"),
               "scenarios": scenarios}
+    from swe_stage.atomic import write_json_atomic
+
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    tmp.replace(args.out)
+    write_json_atomic(args.out, result)
     for name, rows in scenarios.items():
         print(f"{name}\nnodes  particles        compute  decomp   halo     collect  grid"
               "     tree     total   eff", file=sys.stderr)

@@ -21,7 +21,6 @@ compare side by side.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -118,10 +117,10 @@ def main(argv: list[str] | None = None) -> int:
                           "python": platform.python_version()},
               "ranks": comm.Get_size(), "method": args.method,
               "threads": int(os.environ["NUMBA_NUM_THREADS"]), "rows": rows}
+    from swe_stage.atomic import write_json_atomic
+
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    tmp.replace(args.out)
+    write_json_atomic(args.out, result)
     for r in rows:
         def ranks(v, fmt="{:.1f}"):
             return "/".join(fmt.format(x) for x in v)

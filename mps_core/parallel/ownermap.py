@@ -30,7 +30,9 @@ from mps_core.parallel.comm import allreduce, get_comm
 from mps_core.parallel.partition import (
     SECONDARY_SLACK,
     _shares,
+    bucket_xyz,
     curve_bits,
+    grid_shape,
     hilbert_coords,
     hilbert_index,
     morton_coords,
@@ -38,22 +40,6 @@ from mps_core.parallel.partition import (
 )
 
 _BIG = np.iinfo(np.int64).max // 4
-
-
-def _shape3(shape) -> np.ndarray:
-    shape = np.asarray(shape, dtype=np.int64).reshape(-1)
-    if shape.size == 2:
-        shape = np.append(shape, 1)
-    if shape.size != 3 or np.any(shape < 1):
-        raise ValueError(f"bucket grid shape must be 3 positive ints, got {shape.tolist()}")
-    return shape
-
-
-def bucket_xyz(buckets: np.ndarray, shape) -> np.ndarray:
-    """Integer coordinates ``(3, m)`` of buckets numbered x fastest."""
-    b = np.asarray(buckets, dtype=np.int64).reshape(-1)
-    nx, ny = int(shape[0]), int(shape[1])
-    return np.stack([b % nx, (b // nx) % ny, b // (nx * ny)])
 
 
 def _box_buckets(lo: np.ndarray, hi: np.ndarray, shape: np.ndarray) -> np.ndarray:
@@ -111,7 +97,7 @@ class DenseOwner:
         fastest), the box's corner and lengths (as :meth:`CutTree.local_mask`)."""
         key = ("mask", rank)
         if key not in self._mine:
-            self._mine[key] = (self.owner == rank, np.zeros(3, np.int64), _shape3(shape))
+            self._mine[key] = (self.owner == rank, np.zeros(3, np.int64), grid_shape(shape))
         return self._mine[key]
 
     def dense(self) -> np.ndarray:
@@ -385,7 +371,7 @@ def sfc_splits(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=
     ``nranks - 1`` partial sums per bit of the key). No weight at all: one per bucket of
     the grid, counted from the curve's cubes, as the serial partition does."""
     comm = get_comm(comm)
-    shape = _shape3(shape)
+    shape = grid_shape(shape)
     nranks = int(nranks)
     if curve not in CURVE_INDEX:
         raise ValueError(f"unknown curve {curve!r}; choose from {sorted(CURVE_INDEX)}")
@@ -527,7 +513,7 @@ def rcb_tree(coords: np.ndarray, weight: np.ndarray, shape, nranks: int, comm=No
     its box's longest side.
     """
     comm = get_comm(comm)
-    shape = _shape3(shape)
+    shape = grid_shape(shape)
     nranks = int(nranks)
     if nranks < 1:
         raise ValueError(f"nranks must be >= 1, got {nranks}")

@@ -31,12 +31,18 @@ from functools import lru_cache
 import numpy as np
 
 
-def _check(weights, shape, nranks) -> tuple[np.ndarray, np.ndarray]:
+def grid_shape(shape) -> np.ndarray:
+    """A bucket grid's shape as 3 positive int64 (a 2D shape gets nz = 1)."""
     shape = np.asarray(shape, dtype=np.int64).reshape(-1)
     if shape.size == 2:
         shape = np.append(shape, 1)
     if shape.size != 3 or np.any(shape < 1):
         raise ValueError(f"bucket grid shape must be 3 positive ints, got {shape.tolist()}")
+    return shape
+
+
+def _check(weights, shape, nranks) -> tuple[np.ndarray, np.ndarray]:
+    shape = grid_shape(shape)
     w = np.asarray(weights, dtype=np.float64).reshape(-1)
     if w.size != int(np.prod(shape)):
         raise ValueError(f"{w.size} weights for a bucket grid of {int(np.prod(shape))}")
@@ -47,11 +53,16 @@ def _check(weights, shape, nranks) -> tuple[np.ndarray, np.ndarray]:
     return w, shape
 
 
+def bucket_xyz(buckets: np.ndarray, shape) -> np.ndarray:
+    """Integer coordinates ``(3, m)`` of buckets numbered x fastest."""
+    b = np.asarray(buckets, dtype=np.int64).reshape(-1)
+    nx, ny = int(shape[0]), int(shape[1])
+    return np.stack([b % nx, (b // nx) % ny, b // (nx * ny)])
+
+
 def bucket_coords(shape) -> np.ndarray:
     """Integer coordinates ``(3, nbuckets)`` of every bucket (x-fastest numbering)."""
-    nx, ny, nz = (int(s) for s in shape)
-    b = np.arange(nx * ny * nz, dtype=np.int64)
-    return np.stack([b % nx, (b // nx) % ny, b // (nx * ny)])
+    return bucket_xyz(np.arange(int(np.prod([int(s) for s in shape])), dtype=np.int64), shape)
 
 
 def _nearest_cut(cum: np.ndarray, target: float) -> int:
