@@ -7,8 +7,10 @@ Cases
   particles in all), collision model on, as a production run steps it. Two set-ups of
   the neighbour list: ``fast`` (rebuilt when a particle has moved half the skin, skin =
   ``FAST_SKIN`` re) and ``lean`` (rebuilt every step at the exact radius, no skin: least
-  memory). Reported: particle-steps per second per core (all particles, walls and dummies
-  included, as the seed counts them), pair interactions per second per core (pairs
+  memory), and ``relative``: ``fast`` with ``rebuild_check = "relative"`` (the rebuild
+  test bounds the displacement of particles relative to their neighbours,
+  :mod:`mps_core.skin`). Reported: particle-steps per second per core (all particles,
+  walls and dummies included, as the seed counts them), pair interactions per second per core (pairs
   within the pass radius, summed over the number-density, pressure-gradient and
   viscosity passes of a step), the phase split, the rebuild interval, and the peak
   memory per particle (peak RSS of the worker process minus its RSS after compiling the
@@ -16,7 +18,9 @@ Cases
   the collapse, where nothing has moved half the skin yet, so the fast set-up does not
   rebuild in them; its ``developed_*`` figures add the cost of a rebuild (timed at the
   end) once per ``rebuild_interval`` steps, the interval of the developed flow measured
-  on a coarse run of the same case (``rebuild_interval`` in the JSON).
+  on a coarse run of the same case (``rebuild_interval`` in the JSON; for ``relative``
+  ``rebuild_interval_relative``, which also counts the relative tests per step, each
+  charged at its cost timed at the end).
 * ``seed_table``: the seed's CPU comparison: 51^3 = 132,651 particles on the lattice of
   the unit cube, re = 4.1 l0, particle order shuffled at random, 100 E-MPS steps, the
   list rebuilt every step; "standard MPS" (original MPS operators) and "high-order MPS"
@@ -115,8 +119,10 @@ def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
 
     def make(res):
         l0 = a / res
-        kw = dict(rebuild="auto", skin=FAST_SKIN) if setup == "fast" else dict(
-            rebuild="step", skin=0.0)
+        kw = dict(rebuild="step", skin=0.0) if setup == "lean" else dict(
+            rebuild="auto", skin=FAST_SKIN)
+        if setup == "relative":
+            kw["rebuild_check"] = "relative"
         params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2 * a), re_factor=2.1, **kw)
         parts = dam_break(a, l0, params.re_max, dim=3, tank_length=2 * a, breadth=a)
         return Simulation(parts, params), params
@@ -147,6 +153,13 @@ def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
              + _pairs_within(pt.x, st.start, st.index, params.re_lap, moving,
                              include=pt.kind != DUMMY))
     rebuilds = sim.rebuilds - rebuilds0  # in the timed steps
+    check_s = []
+    if setup == "relative":  # the relative test at the timed state (limit 0: every pass)
+        for _ in range(2):
+            t1 = time.perf_counter()
+            sim._relative.bound(pt.x, pt.extra["x_build"], moving, 0.0, sim.search.grid,
+                                sim.search.window)
+            check_s.append(time.perf_counter() - t1)
     rebuild_s = []
     for _ in range(2):  # a forced rebuild at the timed state, the faster of two
         t1 = time.perf_counter()
@@ -154,6 +167,7 @@ def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
         rebuild_s.append(time.perf_counter() - t1)
     return dict(particles=n, fluid=int(moving.sum()), l0=params.l0, steps=steps,
                 skin=params.skin, rebuild_s=min(rebuild_s),
+                relative_check_s=min(check_s) if check_s else 0.0,
                 warmup_steps=warmup, wall_s=wall, s_per_step=wall / steps,
                 timers_s_per_step={k: v / steps for k, v in sim.timers.items()},
                 rebuilds=rebuilds, sim_time=sim.time,
@@ -165,7 +179,8 @@ def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
                 max_speed=sim.max_speed())
 
 
-def _rebuild_interval(resolution: int, skin: float, t0: float, t1: float) -> dict:
+def _rebuild_interval(resolution: int, skin: float, t0: float, t1: float,
+                      rebuild_check: str = "absolute") -> dict:
     """Steps per list rebuild of the fast set-up in the developed flow: the 3D dam break
     of :func:`_dambreak` at a coarse resolution from t0 to t1 (s). The interval does not
     depend on the resolution: the rebuild distance skin re / 2 and the step's
@@ -175,18 +190,23 @@ def _rebuild_interval(resolution: int, skin: float, t0: float, t1: float) -> dic
     from mps_core.simulation import Simulation
 
     l0 = 1.0 / resolution
+    kw = {} if rebuild_check == "absolute" else dict(rebuild_check=rebuild_check)
     params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2.0), re_factor=2.1,
-                    rebuild="auto", skin=skin)
+                    rebuild="auto", skin=skin, **kw)
     sim = Simulation(dam_break(1.0, l0, params.re_max, dim=3, tank_length=2.0, breadth=1.0),
                      params)
     while sim.time < t0:
         sim.step()
+    relative = getattr(sim, "_relative", None)
+    evaluations0 = relative.evaluations if relative is not None else 0
     steps0, rebuilds0 = sim.step_count, sim.rebuilds
     while sim.time < t1:
         sim.step()
     steps, rebuilds = sim.step_count - steps0, sim.rebuilds - rebuilds0
+    checks = (relative.evaluations - evaluations0) if relative is not None else 0
     return dict(resolution=resolution, skin=skin, window_s=[t0, t1], steps=steps,
                 rebuilds=rebuilds, steps_per_rebuild=steps / max(rebuilds, 1),
+                rebuild_check=rebuild_check, relative_checks_per_step=checks / steps,
                 max_speed_end=sim.max_speed())
 
 
@@ -234,7 +254,10 @@ def _worker(spec: dict) -> dict:
         spec["mallopt"] = return_large_frees_to_os() if spec.get("mallopt", True) else False
     numba.set_num_threads(spec["threads"])
     if spec["case"] == "rebuild_interval":
-        out = _rebuild_interval(spec["resolution"], spec["skin"], *spec["window_s"])
+        out = _rebuild_interval(spec["resolution"], spec["skin"], *spec["window_s"],
+                                **({"rebuild_check": spec["rebuild_check"]}
+                                   if spec.get("rebuild_check", "absolute") != "absolute"
+                                   else {}))
     elif spec["case"] == "dambreak":
         out = _dambreak(spec["resolution"], spec["setup"], spec["steps"], spec["warmup"])
         cores = spec["threads"]
@@ -247,7 +270,15 @@ def _worker(spec: dict) -> dict:
             # the timed steps without the rebuilds they had (the early ones of a coarse run)
             base = max(out["s_per_step"] - out["rebuilds"] * out["rebuild_s"] / out["steps"],
                        0.5 * out["s_per_step"])
-            s_step = base + out["rebuild_s"] / interval
+            # and the relative test's passes (charged in full, though each replaces the
+            # absolute test's pass over the particles that the timed steps include)
+            s_step = base + out["rebuild_s"] / interval + out.get(
+                "relative_check_s", 0.0) * spec.get("relative_checks_per_step", 0.0)
+            absolute = spec.get("steps_per_rebuild_absolute")
+            if absolute:  # the absolute test's figure from the same timed steps
+                s_abs = base + out["rebuild_s"] / absolute
+                out["developed_absolute_s_per_step"] = s_abs
+                out["developed_speedup_over_absolute"] = s_abs / s_step
             out["developed_steps_per_rebuild"] = interval
             out["developed_s_per_step"] = s_step
             out["developed_particle_steps_per_s_per_core"] = out["particles"] / s_step / cores
@@ -331,18 +362,28 @@ def main(argv: list[str] | None = None) -> int:
     results = dict(machine=_machine(), reference=REFERENCE, dambreak=[], seed_table=[],
                    rebuild_interval=None)
     if "dambreak" in cases:
-        interval = None
-        if "fast" in args.setups.split(","):
-            results["rebuild_interval"] = _run_worker(dict(
+        intervals = {}
+        for setup in ("fast", "relative"):
+            if setup not in args.setups.split(","):
+                continue
+            row = _run_worker(dict(
                 case="rebuild_interval", resolution=12, skin=FAST_SKIN,
                 window_s=[0.2, 0.3] if args.quick else [0.2, 0.6],
-                threads=max(threads)))
-            interval = results["rebuild_interval"]["steps_per_rebuild"]
+                threads=max(threads),
+                rebuild_check="relative" if setup == "relative" else "absolute"))
+            results["rebuild_interval" if setup == "fast" else "rebuild_interval_relative"] \
+                = row
+            intervals[setup] = row
         for setup in args.setups.split(","):
             for t in threads:
+                row = intervals.get(setup)
                 spec = dict(case="dambreak", setup=setup, resolution=res, steps=steps,
                             warmup=5, threads=t, mallopt=not args.no_mallopt,
-                            steps_per_rebuild=interval if setup == "fast" else None)
+                            steps_per_rebuild=row["steps_per_rebuild"] if row else None,
+                            relative_checks_per_step=row["relative_checks_per_step"]
+                            if row else 0.0)
+                if setup == "relative" and "fast" in intervals:
+                    spec["steps_per_rebuild_absolute"] = intervals["fast"]["steps_per_rebuild"]
                 results["dambreak"].append(_run_worker(spec))
                 if args.ab is not None:
                     results["dambreak"].append(_run_worker(spec, args.ab.resolve()))

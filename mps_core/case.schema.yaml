@@ -197,6 +197,10 @@ properties:
       skin: {type: number, default: 0.1, description: "list radius = max re x (1 + skin)"}
       rebuild: {type: string, default: step,
                 description: "neighbour list: step (every step) or auto (on displacement)"}
+      rebuild_check: {type: string, enum: [absolute, relative], default: absolute,
+                      description: "auto's test: absolute (2 max displacement > skin re) or
+                      relative (largest relative displacement of pairs within re; serial
+                      runs only)"}
       threads: {type: integer, minimum: 0, default: 0, description: "numba threads (0: all)"}
 
   parallel:

@@ -32,7 +32,11 @@ Defaults and why:
 - ``gravity_ramp = 0``: seconds over which gravity rises smoothly from 0, to settle a fluid
   at rest without acoustic ringing (E-MPS); 0 for transient cases such as a dam break.
 - ``rebuild = "step"``: neighbour list (and bucket reordering in 'direct' mode) every step;
-  ``"auto"`` rebuilds when a particle moved more than skin x re / 2 since the last build.
+  ``"auto"`` rebuilds when a particle moved more than skin x re / 2 since the last build
+  (``rebuild_check = "absolute"``), or, with ``"relative"`` (serial runs), only when two
+  particles within re of each other may have moved more than skin x re relative to each
+  other (:mod:`mps_core.skin`; in the 3D dam break's developed flow a rebuild every 5.65
+  steps instead of 3.88).
 """
 
 from __future__ import annotations
@@ -98,6 +102,9 @@ class Params:
     neighbour_mode: str = "direct"  #: "direct" (reorder by bucket) or "indirect"
     skin: float = 0.1  #: list radius = max re x (1 + skin)
     rebuild: str = "step"  #: "step": every step; "auto": when displacement > skin re / 2
+    #: the "auto" test (mps_core.skin): "absolute" (2 max|Δ| > skin re) or "relative"
+    #: (the largest |Δ_i - Δ_j| of pairs within re, bounded over cells; serial runs)
+    rebuild_check: str = "absolute"
     domain_lo: tuple[float, ...] | None = None  #: box that particles may not leave
     domain_hi: tuple[float, ...] | None = None  #: (None: particle extent, padded by half)
     threads: int = 0  #: numba threads (0: all)
@@ -137,6 +144,9 @@ class Params:
                              f"got {self.dummy_pressure!r}")
         if self.rebuild not in ("step", "auto"):
             raise ValueError(f"rebuild must be 'step' or 'auto', got {self.rebuild!r}")
+        if self.rebuild_check not in ("absolute", "relative"):
+            raise ValueError(f"rebuild_check must be 'absolute' or 'relative', "
+                             f"got {self.rebuild_check!r}")
         if self.neighbour_mode not in ("direct", "indirect"):
             raise ValueError(f"neighbour_mode must be 'direct' or 'indirect', "
                              f"got {self.neighbour_mode!r}")

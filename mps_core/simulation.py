@@ -13,9 +13,10 @@ One step (see :mod:`mps_core.schemes.base` for the physics of each phase):
 
 The list is rebuilt every step (``Params.rebuild = "step"``, so 'direct' mode reorders by
 bucket every step) or when the largest displacement since the build exceeds half the skin
-(``"auto"``). Operators evaluate w(r) with the actual distance, so the skin only costs loop
-iterations. A step stops with :class:`InstabilityError` (step, time, particle gid, reason)
-on a non-finite value, a fluid particle outside the domain box, a Courant number above
+(``"auto"``; ``Params.rebuild_check`` picks the test: :mod:`mps_core.skin`). Operators
+evaluate w(r) with the actual distance, so the skin only costs loop iterations. A step
+stops with :class:`InstabilityError` (step, time, particle gid, reason) on a non-finite
+value, a fluid particle outside the domain box, a Courant number above
 ``Params.max_courant``, an E-MPS flow faster than c, or a change of the particle count.
 """
 
@@ -36,6 +37,7 @@ from mps_core.neighbours import (
 from mps_core.particles import DUMMY, FIELDS, FLUID, KIND_NAMES, WALL, Particles
 from mps_core.schemes import Scheme, StepState, get_scheme
 from mps_core.schemes import kernels as sk
+from mps_core.skin import RelativeCheck
 from mps_core.timestep import check_fixed_dt, stable_dt
 
 _NO_ROWS = np.zeros(0, dtype=np.int64)
@@ -264,6 +266,7 @@ class Simulation(StepLoop):
         # each dummy's wall row, carried through the rebuilds' reordering; whatever adds,
         # removes or replaces particles (inflow, outflow) must set it to None (a scan)
         self._walls: np.ndarray | None = None
+        self._relative = RelativeCheck()  # rebuild_check = "relative"
         self._check(phase="initial state")
 
     # setup ------------------------------------------------------------------------------
@@ -297,6 +300,7 @@ class Simulation(StepLoop):
             self.search.release(NeighbourList(self._state.start, self._state.index,
                                               self.search.radius))
         self._state = None
+        self._relative.release()
         x_build = pt.extra.pop("x_build", None)  # not worth reordering: overwritten below
         # no rows for the dummies (no kernel reads them), their walls by a scan at the
         # first build; walls and dummies never move and the sorts are stable, so later
@@ -340,8 +344,12 @@ class Simulation(StepLoop):
         if p.skin == 0.0:
             return False
         st = self._state
-        disp = sk.max_displacement(self.particles.x, self.particles.extra["x_build"],
-                                   st.moving)
+        x_build = self.particles.extra["x_build"]
+        if p.rebuild_check == "relative":
+            return self._relative.due(self.particles.x, x_build, st.moving,
+                                      p.skin * p.re_max, self.search.grid,
+                                      self.search.window)
+        disp = sk.max_displacement(self.particles.x, x_build, st.moving)
         return disp > 0.5 * p.skin * p.re_max
 
     # checks -----------------------------------------------------------------------------

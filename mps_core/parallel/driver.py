@@ -297,6 +297,11 @@ class ParallelSimulation(StepLoop):
             raise NotImplementedError(f"scheme {self.scheme.name!r} has no distributed "
                                       "pressure solve")
         check_fixed_dt(params, self.scheme.explicit)
+        if params.rebuild == "auto" and params.rebuild_check != "absolute":
+            # the cells around a rank's boundary hold other ranks' particles: the bound
+            # would need their displacements (serial: mps_core.skin)
+            raise ValueError(f"rebuild_check {params.rebuild_check!r} runs serially only; "
+                             "a distributed run uses 'absolute'")
         self.threads = jit.set_threads(params.threads or self._threads_per_rank())
         self.scheme.exchange = self._refresh
         self.scheme.ghost_values = self._ghost_values
