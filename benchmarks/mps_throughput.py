@@ -157,8 +157,7 @@ def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
     if setup == "relative":  # the relative test at the timed state (limit 0: every pass)
         for _ in range(2):
             t1 = time.perf_counter()
-            sim._relative.bound(pt.x, pt.extra["x_build"], moving, 0.0, sim.search.grid,
-                                sim.search.window)
+            sim._relative.bound(pt.x, pt.extra["x_build"], moving, 0.0, sim.search.grid)
             check_s.append(time.perf_counter() - t1)
     rebuild_s = []
     for _ in range(2):  # a forced rebuild at the timed state, the faster of two

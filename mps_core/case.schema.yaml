@@ -199,8 +199,7 @@ properties:
                 description: "neighbour list: step (every step) or auto (on displacement)"}
       rebuild_check: {type: string, enum: [absolute, relative], default: absolute,
                       description: "auto's test: absolute (2 max displacement > skin re) or
-                      relative (largest relative displacement of pairs within re; serial
-                      runs only)"}
+                      relative (largest relative displacement of pairs within re)"}
       threads: {type: integer, minimum: 0, default: 0, description: "numba threads (0: all)"}
 
   parallel:

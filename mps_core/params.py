@@ -33,7 +33,7 @@ Defaults and why:
   at rest without acoustic ringing (E-MPS); 0 for transient cases such as a dam break.
 - ``rebuild = "step"``: neighbour list (and bucket reordering in 'direct' mode) every step;
   ``"auto"`` rebuilds when a particle moved more than skin x re / 2 since the last build
-  (``rebuild_check = "absolute"``), or, with ``"relative"`` (serial runs), only when two
+  (``rebuild_check = "absolute"``), or, with ``"relative"``, only when two
   particles within re of each other may have moved more than skin x re relative to each
   other (:mod:`mps_core.skin`; in the 3D dam break's developed flow a rebuild every 5.65
   steps instead of 3.88).
@@ -103,7 +103,7 @@ class Params:
     skin: float = 0.1  #: list radius = max re x (1 + skin)
     rebuild: str = "step"  #: "step": every step; "auto": when displacement > skin re / 2
     #: the "auto" test (mps_core.skin): "absolute" (2 max|Δ| > skin re) or "relative"
-    #: (the largest |Δ_i - Δ_j| of pairs within re, bounded over cells; serial runs)
+    #: (the largest |Δ_i - Δ_j| of pairs within re, bounded over cells)
     rebuild_check: str = "absolute"
     domain_lo: tuple[float, ...] | None = None  #: box that particles may not leave
     domain_hi: tuple[float, ...] | None = None  #: (None: particle extent, padded by half)

@@ -347,8 +347,7 @@ class Simulation(StepLoop):
         x_build = self.particles.extra["x_build"]
         if p.rebuild_check == "relative":
             return self._relative.due(self.particles.x, x_build, st.moving,
-                                      p.skin * p.re_max, self.search.grid,
-                                      self.search.window)
+                                      p.skin * p.re_max, self.search.grid)
         disp = sk.max_displacement(self.particles.x, x_build, st.moving)
         return disp > 0.5 * p.skin * p.re_max
 

@@ -25,6 +25,14 @@ tests of that condition (``Params.rebuild_check``):
 
 Each test alone proves the list valid, so ``"relative"`` rebuilds only when both fail.
 Both are functions of (x, b) only: a restart makes the same decisions.
+
+Cells are those of the run's bucket grid (side: the list radius), numbered by their
+coordinates in the whole grid, over the window of the particles' cells and one cell
+around it. Distributed, each rank bins the rows it owns (each particle once), sends the
+ranges of its occupied cells inside every other rank's window to that rank (one
+``Alltoallv``) and merges what it receives (min and max: exact in any order), so the
+cells around its own particles hold every rank's particles; the largest spread over the
+ranks (one ``Allreduce``) is then the serial S to the bit, on any number of ranks.
 """
 
 from __future__ import annotations
@@ -39,6 +47,30 @@ from mps_core.schemes.kernels import max_displacement
 
 
 @njit(**SERIAL)
+def _cell_bounds(x, rows, masked, lo, inv_side, grid_shape, first, last):
+    """first/last[k] = the smallest/largest cell coordinate (in the whole grid: cells of
+    side 1/``inv_side`` from ``lo``, ``grid_shape`` of them) of the positions of ``rows``
+    (all when not ``masked``); returns the number of them, or -1 if a position is not
+    finite or outside the grid (the domain box: the step's check stops the run)."""
+    n, d = x.shape
+    count = 0
+    for i in range(n):
+        if masked and not rows[i]:
+            continue
+        for k in range(d):
+            q = (x[i, k] - lo[k]) * inv_side
+            if not (q >= 0.0 and q < grid_shape[k]):  # NaN fails too
+                return -1
+            c = int(math.floor(q))
+            if count == 0 or c < first[k]:
+                first[k] = c
+            if count == 0 or c > last[k]:
+                last[k] = c
+        count += 1
+    return count
+
+
+@njit(**SERIAL)
 def _flush(c, lo, hi, a0, a1, a2, b0, b1, b2, d):
     lo[c, 0] = min(lo[c, 0], a0)
     hi[c, 0] = max(hi[c, 0], b0)
@@ -50,12 +82,12 @@ def _flush(c, lo, hi, a0, a1, a2, b0, b1, b2, d):
 
 
 @njit(**SERIAL)
-def _cell_ranges(x, x_build, moving, origin, inv_side, shape, lo, hi):
-    """lo/hi[c, k] = min/max of Δ_k = x_k - x_build_k over the particles of cell c (cells
-    of side 1/``inv_side`` from ``origin``, x fastest); returns (False, inf) if a particle
-    lies outside the cells or a Δ is not finite (the bound then does not hold), else
-    (True, max |Δ| over the ``moving`` particles): the absolute test's number from the
-    same pass. Runs of particles in one cell (the bucket order of the last build) are
+def _cell_ranges(x, x_build, rows, masked, moving, lo, inv_side, first, shape, lo_c, hi_c):
+    """lo_c/hi_c[c, k] = min/max of Δ_k = x_k - x_build_k over the ``rows`` in cell c of
+    the window of ``shape`` cells from cell ``first`` (x fastest); returns (False, inf) if
+    a position falls outside the window or a Δ is not finite (the bound then does not
+    hold), else (True, max |Δ| over the ``moving`` rows): the absolute test's number from
+    the same pass. Runs of rows in one cell (the bucket order of the last build) are
     reduced in registers."""
     n, d = x.shape
     inf = math.inf
@@ -64,18 +96,21 @@ def _cell_ranges(x, x_build, moving, origin, inv_side, shape, lo, hi):
     a0 = a1 = a2 = inf
     b0 = b1 = b2 = -inf
     for i in range(n):
-        q0 = (x[i, 0] - origin[0]) * inv_side
-        q1 = (x[i, 1] - origin[1]) * inv_side
-        ok = q0 >= 0.0 and q0 < shape[0] and q1 >= 0.0 and q1 < shape[1]  # NaN fails
-        c = int(q0) + shape[0] * int(q1) if ok else 0
+        if masked and not rows[i]:
+            continue
+        c = 0
+        stride = 1
+        ok = True
+        for k in range(d):
+            q = (x[i, k] - lo[k]) * inv_side
+            ok = ok and math.isfinite(q)
+            j = int(math.floor(q)) - first[k] if ok else 0
+            ok = ok and 0 <= j < shape[k]
+            c += j * stride
+            stride *= shape[k]
         e0 = x[i, 0] - x_build[i, 0]
         e1 = x[i, 1] - x_build[i, 1]
-        e2 = 0.0
-        if d == 3:
-            q2 = (x[i, 2] - origin[2]) * inv_side
-            ok = ok and q2 >= 0.0 and q2 < shape[2]
-            c += shape[0] * shape[1] * int(q2) if ok else 0
-            e2 = x[i, 2] - x_build[i, 2]
+        e2 = x[i, 2] - x_build[i, 2] if d == 3 else 0.0
         r2 = e0 * e0 + e1 * e1 + e2 * e2
         if not (ok and math.isfinite(r2)):
             return False, inf
@@ -83,7 +118,7 @@ def _cell_ranges(x, x_build, moving, origin, inv_side, shape, lo, hi):
             top = max(top, r2)
         if c != c_run:
             if c_run >= 0:
-                _flush(c_run, lo, hi, a0, a1, a2, b0, b1, b2, d)
+                _flush(c_run, lo_c, hi_c, a0, a1, a2, b0, b1, b2, d)
             c_run = c
             a0 = a1 = a2 = inf
             b0 = b1 = b2 = -inf
@@ -94,8 +129,19 @@ def _cell_ranges(x, x_build, moving, origin, inv_side, shape, lo, hi):
         a2 = min(a2, e2)
         b2 = max(b2, e2)
     if c_run >= 0:
-        _flush(c_run, lo, hi, a0, a1, a2, b0, b1, b2, d)
+        _flush(c_run, lo_c, hi_c, a0, a1, a2, b0, b1, b2, d)
     return True, math.sqrt(top)
+
+
+@njit(**SERIAL)
+def _merge_ranges(cells, ranges, lo_c, hi_c):
+    """lo_c/hi_c[c] = min/max with the received ``ranges[m]`` (lo then hi) of ``cells[m]``."""
+    d = lo_c.shape[1]
+    for m in range(cells.size):
+        c = cells[m]
+        for k in range(d):
+            lo_c[c, k] = min(lo_c[c, k], ranges[m, k])
+            hi_c[c, k] = max(hi_c[c, k], ranges[m, d + k])
 
 
 @njit(**SERIAL)
@@ -152,21 +198,20 @@ def _largest_spread(lo, hi, lo_r, hi_r, stride, extent):
     return math.sqrt(top)
 
 
+_ALL = np.ones(1, dtype=np.bool_)
+
+
 class RelativeCheck:
-    """The relative test of the module docstring over cells of a bucket grid (its buckets'
+    """The relative test of the module docstring over the cells of a bucket grid (its
     side, the list radius, is >= re), with the cell arrays kept between calls. The decision
     is "rebuild iff 2 max|Δ| > s re and S > s re" (each test alone proves the list valid):
-    a function of (x, b) only, whichever kernels computed it."""
-
-    #: cells added around the last build's window on each side: a particle farther out
-    #: than this fails the test (a rebuild), which the relative test never passes anyway
-    PAD = 2
+    a function of (x, b) only, whichever kernels computed it and on however many ranks."""
 
     def __init__(self) -> None:
         self._arrays: tuple[np.ndarray, ...] = ()
         self.evaluations = 0  #: calls of :meth:`bound` (each a pass over the particles)
         #: the absolute test failed since the last build: the next tests take max|Δ| from
-        #: the cell pass (one read of x and b instead of two)
+        #: the cell pass (one read of x and b instead of two; serial runs)
         self.armed = False
 
     def _cells(self, nc: int, d: int) -> tuple[np.ndarray, ...]:
@@ -181,43 +226,111 @@ class RelativeCheck:
         self.armed = False
 
     def due(self, x: np.ndarray, x_build: np.ndarray, moving: np.ndarray, limit: float,
-            grid, window) -> bool:
+            grid) -> bool:
         """Whether the list built at ``x_build`` must be rebuilt at ``x`` (skin distance
-        ``limit`` = s re), over the cells of ``grid`` in ``window``
-        (:class:`mps_core.neighbours.BucketGrid`) grown by :attr:`PAD`."""
+        ``limit`` = s re) over the cells of ``grid`` (a serial run's
+        :class:`mps_core.neighbours.BucketGrid`)."""
         if not self.armed:
             if max_displacement(x, x_build, moving) <= 0.5 * limit:
                 return False
             self.armed = True
-        return self.bound(x, x_build, moving, limit, grid, window) > limit
+        return self.bound(x, x_build, moving, limit, grid) > limit
 
     def bound(self, x: np.ndarray, x_build: np.ndarray, moving: np.ndarray, limit: float,
-              grid, window) -> float:
+              grid, rows: np.ndarray | None = None, comm=None) -> float:
         """S, or 0 where the absolute test passes (2 max|Δ| <= ``limit``), or inf where
-        the bound does not hold (a particle outside the cells, a non-finite Δ)."""
-        d = x.shape[1]
-        if x.shape[0] == 0:
-            return 0.0
+        the bound does not hold (a position not finite or outside the grid). ``rows``
+        (bool): the rows this rank owns (None: all); ``comm``: collective over its ranks
+        (every rank calls)."""
+        n, d = x.shape
         self.evaluations += 1
-        shape = np.asarray(window.shape, dtype=np.int64)[:d] + 2 * self.PAD
-        origin = grid.lo[:d] + (np.asarray(window.offset)[:d] - self.PAD) * grid.side
-        nc = int(np.prod(shape))
-        lo, hi, lo_r, hi_r, lo_t, hi_t = self._cells(nc, d)
-        lo.fill(np.inf)
-        hi.fill(-np.inf)
-        ok, top = _cell_ranges(np.ascontiguousarray(x, dtype=float),
-                               np.ascontiguousarray(x_build, dtype=float), moving, origin,
-                               1.0 / float(grid.side), shape, lo, hi)
+        x = np.ascontiguousarray(x, dtype=float)
+        x_build = np.ascontiguousarray(x_build, dtype=float)
+        masked = rows is not None
+        mask = rows if masked else _ALL
+        glo = np.asarray(grid.lo, dtype=float)[:d].copy()
+        inv = 1.0 / float(grid.side)
+        first = np.zeros(d, dtype=np.int64)
+        last = np.zeros(d, dtype=np.int64)
+        count = _cell_bounds(x, mask, masked, glo, inv,
+                             np.asarray(grid.shape, dtype=np.int64)[:d].copy(), first,
+                             last) if n else 0
+        ok, top = count >= 0, 0.0
+        if count > 0:
+            first -= 1  # the cells around the particles' cells
+            last += 1
+            shape = last - first + 1
+            lo_c, hi_c, lo_r, hi_r, lo_t, hi_t = self._cells(int(np.prod(shape)), d)
+            lo_c.fill(np.inf)
+            hi_c.fill(-np.inf)
+            ok, top = _cell_ranges(x, x_build, mask, masked, moving, glo, inv, first,
+                                   shape, lo_c, hi_c)
+        distributed = comm is not None and comm.Get_size() > 1
+        if distributed:
+            from mps_core.parallel.comm import allreduce_max
+
+            bad, top = allreduce_max(np.array([0.0 if ok else 1.0, top]), comm)
+            ok = bad == 0.0
         if not ok:
             return math.inf
         if 2.0 * top <= limit:
             return 0.0
-        src_lo, src_hi = lo, hi
-        stride = 1
-        for k in range(d - 1):
-            _spread_along(src_lo, src_hi, lo_t, hi_t, stride, int(shape[k]))
-            lo_r, lo_t = lo_t, lo_r
-            hi_r, hi_t = hi_t, hi_r
-            src_lo, src_hi = lo_r, hi_r
-            stride *= int(shape[k])
-        return float(_largest_spread(lo, hi, src_lo, src_hi, stride, int(shape[d - 1])))
+        if distributed:
+            self._exchange(comm, d, count, first, last, lo_c if count > 0 else None,
+                           hi_c if count > 0 else None)
+        spread = 0.0
+        if count > 0:
+            src_lo, src_hi = lo_c, hi_c
+            stride = 1
+            for k in range(d - 1):
+                _spread_along(src_lo, src_hi, lo_t, hi_t, stride, int(shape[k]))
+                lo_r, lo_t = lo_t, lo_r
+                hi_r, hi_t = hi_t, hi_r
+                src_lo, src_hi = lo_r, hi_r
+                stride *= int(shape[k])
+            spread = float(_largest_spread(lo_c, hi_c, src_lo, src_hi, stride,
+                                           int(shape[d - 1])))
+        if distributed:
+            spread = float(allreduce_max(np.array([spread]), comm)[0])
+        return spread
+
+    @staticmethod
+    def _exchange(comm, d: int, count: int, first: np.ndarray, last: np.ndarray,
+                  lo_c: np.ndarray | None, hi_c: np.ndarray | None) -> None:
+        """Send every other rank the ranges of this rank's occupied cells inside its window;
+        merge the ranges received into ``lo_c``/``hi_c`` (collective)."""
+        from mps_core.parallel.buffers import alltoall_counts, alltoallv_rows
+
+        size, rank = comm.Get_size(), comm.Get_rank()
+        box = np.zeros(2 * d + 1, dtype=np.int64)
+        if count > 0:
+            box[0], box[1:d + 1], box[d + 1:] = 1, first, last
+        boxes = np.empty((size, 2 * d + 1), dtype=np.int64)
+        comm.Allgather(box, boxes)
+        width = 3 * d  # cell coordinates (whole grid), then lo and hi
+        counts = np.zeros(size, dtype=np.int64)
+        parts = []
+        if count > 0:
+            shape = last - first + 1
+            cells = np.flatnonzero(hi_c[:, 0] >= lo_c[:, 0])
+            coords = np.stack(np.unravel_index(cells, tuple(shape[::-1]))[::-1], axis=1)
+            coords += first
+            for q in range(size):
+                if q == rank or boxes[q, 0] == 0:
+                    continue
+                inside = np.all((coords >= boxes[q, 1:d + 1]) &
+                                (coords <= boxes[q, d + 1:]), axis=1)
+                sel = cells[inside]
+                counts[q] = sel.size
+                if sel.size:
+                    parts.append(np.concatenate([coords[inside].astype(float), lo_c[sel],
+                                                 hi_c[sel]], axis=1))
+        send = np.concatenate(parts) if parts else np.zeros((0, width))
+        recv_counts = alltoall_counts(comm, counts)
+        got = alltoallv_rows(comm, np.ascontiguousarray(send).view(np.uint8), counts,
+                             recv_counts, width * 8).view(np.float64).reshape(-1, width)
+        if count > 0 and got.shape[0]:
+            shape = last - first + 1
+            local = got[:, :d].astype(np.int64) - first
+            flat = np.ravel_multi_index(tuple(local[:, ::-1].T), tuple(shape[::-1]))
+            _merge_ranges(flat.astype(np.int64), np.ascontiguousarray(got[:, d:]), lo_c, hi_c)

@@ -69,6 +69,7 @@ from mps_core.particles import DUMMY, FIELDS, FLUID, KIND_NAMES, WALL, Particles
 from mps_core.schemes import SIMPS, Scheme, StepState, get_scheme
 from mps_core.schemes import kernels as sk
 from mps_core.simulation import PHASES, InstabilityError, StepLoop
+from mps_core.skin import RelativeCheck
 from mps_core.timestep import check_fixed_dt
 
 #: phases of the parallel step: those of Simulation, plus the halo refreshes between
@@ -297,16 +298,13 @@ class ParallelSimulation(StepLoop):
             raise NotImplementedError(f"scheme {self.scheme.name!r} has no distributed "
                                       "pressure solve")
         check_fixed_dt(params, self.scheme.explicit)
-        if params.rebuild == "auto" and params.rebuild_check != "absolute":
-            # the cells around a rank's boundary hold other ranks' particles: the bound
-            # would need their displacements (serial: mps_core.skin)
-            raise ValueError(f"rebuild_check {params.rebuild_check!r} runs serially only; "
-                             "a distributed run uses 'absolute'")
         self.threads = jit.set_threads(params.threads or self._threads_per_rank())
         self.scheme.exchange = self._refresh
         self.scheme.ghost_values = self._ghost_values
         self.scheme.reduce_sum = self._allreduce_sum
         self._track_build = params.rebuild == "auto" or params.skin > 0.0
+        self._relative = RelativeCheck()  # rebuild_check = "relative"
+        self._relative_s = 0.0
         self.method, self.threshold = method, float(threshold)
         if int(halo_layers) != halo_layers or halo_layers < 1:
             raise ValueError(f"halo_layers must be a positive integer, got {halo_layers!r}")
@@ -487,6 +485,7 @@ class ParallelSimulation(StepLoop):
         spare = None if self._state is None else NeighbourList(
             self._state.start, self._state.index, self.params.list_radius)
         self._state = None
+        self._relative.release()
         t0 = _time.perf_counter()
         if at_build:
             pt.extra["x_now"] = pt.x
@@ -656,10 +655,11 @@ class ParallelSimulation(StepLoop):
         largest ``hits`` over the ranks (did any rank's collisions move a particle?), in
         one Allreduce."""
         t0 = _time.perf_counter()
+        self._relative_s = 0.0
         try:
             return self._rebuild_decision(hits)
-        finally:
-            self.timers["collectives"] += _time.perf_counter() - t0
+        finally:  # the relative test's own passes stay in the caller's neighbour phase
+            self.timers["collectives"] += _time.perf_counter() - t0 - self._relative_s
 
     def _rebuild_decision(self, hits: float) -> tuple[bool, float]:
         p = self.params
@@ -674,7 +674,17 @@ class ParallelSimulation(StepLoop):
             disp = sk.max_displacement(self.particles.x, self.particles.extra["x_build"],
                                        self._state.moving)
         disp, hits = allreduce_max(np.array([disp, float(hits)]), self.comm)
-        return forced or (p.skin > 0.0 and disp > 0.5 * p.skin * p.re_max), float(hits)
+        limit = p.skin * p.re_max
+        due = forced or (p.skin > 0.0 and disp > 0.5 * limit)
+        if due and not forced and p.rebuild_check == "relative":
+            # collective over the owned rows: the serial test's number (mps_core.skin)
+            t0 = _time.perf_counter()
+            pt = self.particles
+            due = self._relative.bound(pt.x, pt.extra["x_build"], self._state.moving,
+                                       limit, self.grid, rows=self.dec.owned,
+                                       comm=self.comm) > limit
+            self._relative_s = _time.perf_counter() - t0
+        return due, float(hits)
 
     # checks -----------------------------------------------------------------------------
     def _check(self, phase: str = "") -> None:

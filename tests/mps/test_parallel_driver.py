@@ -65,6 +65,7 @@ def reference(workdir) -> dict:
             if variant == "step" and k in SNAPSHOT_STEPS:
                 out[f"snap_{k}"] = (sim.time, by_gid(sim.particles))
         out[variant] = by_gid(sim.particles)
+        out[f"{variant}_rebuilds"] = sim.rebuilds
     sim = serial("too_slow_c")
     with pytest.raises(InstabilityError) as exc:
         for _ in range(200):
@@ -108,11 +109,11 @@ def load_npz(path: Path) -> dict:
 
 
 # one rank ----------------------------------------------------------------------------
-@pytest.mark.parametrize("variant", ["step", "auto_smoothed"])
+@pytest.mark.parametrize("variant", ["step", "auto_smoothed", "thrown_relative"])
 def test_one_rank_parallel_driver_equals_simulation_to_round_off(variant):
     parts, params = case(variant)
     sim = ParallelSimulation(parts, params, comm=SerialComm())
-    steps = STEPS[variant] if variant == "auto_smoothed" else 100
+    steps = STEPS[variant] if variant != "step" else 100
     for _ in range(steps):
         sim.step()
     ref = serial(variant)
@@ -139,7 +140,7 @@ def test_indirect_mode_simulation_agrees_with_the_parallel_order_to_round_off(re
 
 
 # two ranks ---------------------------------------------------------------------------
-@pytest.mark.parametrize("variant", ["step", "auto_smoothed", "thrown"])
+@pytest.mark.parametrize("variant", ["step", "auto_smoothed", "thrown", "thrown_relative"])
 def test_two_ranks_give_the_serial_particles_by_gid_to_round_off(variant, workdir, reference,
                                                                 two_ranks):
     final = load_npz(workdir / f"final_{variant}_2ranks.npz")
@@ -148,6 +149,20 @@ def test_two_ranks_give_the_serial_particles_by_gid_to_round_off(variant, workdi
     assert stats["steps"] == STEPS[variant]
     assert stats["owned_each_step"] == [reference[variant]["gid"].size]  # count conserved
     assert all(n > 0 for n in stats["owned"]) and all(g > 0 for g in stats["ghosts"])
+
+
+def test_two_ranks_decide_the_relative_rebuild_test_as_the_serial_run(reference, two_ranks,
+                                                                     workdir):
+    """The relative test's cells hold every rank's particles after the exchange: the 2-rank
+    run rebuilds at the serial run's steps (as many times), fewer than with the absolute
+    test (the thrown column moves as a whole; measured 10 against 19 in 300 steps), and a
+    1-rank checkpoint continues on 2 ranks to the serial particles."""
+    stats = two_ranks["thrown_relative"]
+    assert stats["rebuilds"] == reference["thrown_relative_rebuilds"]
+    assert stats["rebuilds"] < 0.8 * two_ranks["thrown"]["rebuilds"]
+    assert two_ranks["restart_thrown_relative"]["steps"] == STEPS["thrown_relative"]
+    final = load_npz(workdir / "final_thrown_relative_from_1rank.npz")
+    assert_same_by_gid(reference["thrown_relative"], final, "thrown_relative")
 
 
 def test_two_rank_run_migrates_particles_and_rebalances_on_the_way(two_ranks):

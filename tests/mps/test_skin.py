@@ -13,7 +13,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from mps_core.geometry import dam_break
-from mps_core.neighbours import BucketGrid, bucket_window
+from mps_core.neighbours import BucketGrid
 from mps_core.params import Params
 from mps_core.particles import DUMMY
 from mps_core.simulation import Simulation
@@ -38,9 +38,8 @@ def _largest_relative_displacement(x, delta, re):
 
 def _bound(x, x_build, re, side):
     grid = BucketGrid.covering(x_build.min(0), x_build.max(0), side)
-    window, _, _, _ = bucket_window(grid, x_build)
     moving = np.ones(x.shape[0], dtype=bool)
-    return RelativeCheck().bound(x, x_build, moving, 0.0, grid, window)
+    return RelativeCheck().bound(x, x_build, moving, 0.0, grid)
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -78,14 +77,22 @@ def test_rigid_translation_leaves_the_relative_bound_at_zero():
     assert _bound(x, b, 0.1, 0.11) == pytest.approx(0.0, abs=1e-15)
 
 
-def test_relative_bound_is_infinite_for_a_particle_outside_its_cells_or_not_finite():
+def test_relative_bound_follows_a_particle_far_out_and_is_infinite_for_a_nan():
+    """The cells cover the particles where they are now: one thrown far from the others
+    (within the bucket grid) still counts, alone in its cell; a position not finite or
+    outside the grid gives no bound (a rebuild, then the step's check stops the run)."""
     rng = np.random.default_rng(4)
     b = rng.uniform(0.0, 1.0, (500, 2))
+    b[0] = [6.0, 6.0]  # the grid covers [0, 6]²
     far = b.copy()
-    far[7] += 5.0  # beyond the window's padding: no bound
-    assert _bound(far, b, 0.1, 0.1) == np.inf
+    far[7] += 5.0
+    assert _bound(far, b, 0.1, 0.1) == pytest.approx(0.0, abs=1e-15)  # no pair moved
+    far[:, 0] += 0.01 * b[:, 1]  # a shear besides
+    assert _largest_relative_displacement(far, far - b, 0.1) <= _bound(far, b, 0.1, 0.1)
     bad = b.copy()
     bad[3, 1] = np.nan
+    assert _bound(bad, b, 0.1, 0.1) == np.inf
+    bad[3, 1] = 50.0  # outside the grid
     assert _bound(bad, b, 0.1, 0.1) == np.inf
 
 
@@ -170,13 +177,6 @@ def test_relative_check_restarts_bit_for_bit():
                               getattr(second.particles, f)[ob]), f
 
 
-def test_rebuild_check_is_validated_and_refused_by_the_distributed_driver():
-    from mps_core.parallel import SerialComm
-    from mps_core.parallel.driver import ParallelSimulation
-
+def test_rebuild_check_is_validated():
     with pytest.raises(ValueError, match="rebuild_check"):
         Params(l0=0.01, rebuild_check="sometimes")
-    params = Params(l0=0.02, dim=2, rebuild="auto", rebuild_check="relative", c=15.0)
-    parts = dam_break(0.2, 0.02, params.re_max, dim=2, tank_length=0.4)
-    with pytest.raises(ValueError, match="rebuild_check 'relative' runs serially only"):
-        ParallelSimulation(parts, params, comm=SerialComm())

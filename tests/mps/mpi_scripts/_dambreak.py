@@ -21,6 +21,9 @@ VARIANTS = {
     "too_slow_c": {"c": 0.6},
     "simps": {"scheme": "simps"},
     "thrown": {"rebuild": "auto", "skin": 0.2},
+    # the thrown column with the relative rebuild test (mps_core.skin): a column that moves
+    # as a whole keeps its list longer; the ranks bound the same cells as a serial run
+    "thrown_relative": {"rebuild": "auto", "skin": 0.2, "rebuild_check": "relative"},
 }
 #: the "thrown" variant: the column starts at this speed (m/s) along +x, so that within
 #: its steps particles move several times half the list radius (1.4 cm): the 2-layer halo
@@ -36,10 +39,10 @@ COST = {"fluid": 8}
 #: run repartitions
 SLAB_PLANE = 11
 THRESHOLD = 0.08
-STEPS = {"step": 300, "auto_smoothed": 200, "thrown": 300}
+STEPS = {"step": 300, "auto_smoothed": 200, "thrown": 300, "thrown_relative": 300}
 #: SI-MPS steps (dt = 6.3e-4 s, 5x the E-MPS step: to t = 0.063 s)
 SIMPS_STEPS = 100
-CHECKPOINT_STEP = {"step": 240, "auto_smoothed": 150, "thrown": 150}
+CHECKPOINT_STEP = {"step": 240, "auto_smoothed": 150, "thrown": 150, "thrown_relative": 150}
 SNAPSHOT_STEPS = (100, 200, 300)
 
 
@@ -52,7 +55,7 @@ def case(variant: str, **params) -> tuple[Particles, Params]:
     kw.update(params)
     p = Params(l0=l0, dim=3, **kw)
     parts = dam_break(a, l0, p.re_max, dim=3, tank_length=4.5 * a, breadth=4 * l0)
-    if variant == "thrown":
+    if variant.startswith("thrown"):
         parts.v[parts.kind == FLUID, 0] = THROWN_SPEED
     return parts, p
 

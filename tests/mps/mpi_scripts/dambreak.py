@@ -120,6 +120,8 @@ def main():
     result = {"step": contract(comm, out, "step"),
               "auto_smoothed": contract(comm, out, "auto_smoothed"),
               "thrown": contract(comm, out, "thrown"),
+              "thrown_relative": contract(comm, out, "thrown_relative"),
+              "restart_thrown_relative": restart(comm, out, "thrown_relative"),
               "restart_step": restart(comm, out, "step"),
               "restart_auto_smoothed": restart(comm, out, "auto_smoothed"),
               "too_slow_c": unstable(comm),
