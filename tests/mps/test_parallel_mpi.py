@@ -308,3 +308,14 @@ def test_bucket_gid_order_is_the_lexsort_for_any_gids():
     assert np.array_equal(bucket_gid_order(bucket, huge), expected)
     done = expected
     assert np.array_equal(bucket_gid_order(bucket[done], gid[done]), np.arange(2000))
+
+
+# the relative rebuild test ---------------------------------------------------------------
+@pytest.mark.parametrize("nprocs", RANKS)
+def test_relative_rebuild_bound_over_ranks_equals_the_serial_bound_to_the_bit(nprocs):
+    # each rank bins its owned rows and merges the ranges other ranks send for its cells:
+    # slabs, a random owner (every window overlaps every other) and a rank owning nothing
+    result = run_mpi("skin", nprocs)
+    assert len(result) == 6
+    check(result, "same_as_serial")
+    check(result, "absolute_passes")
