@@ -61,8 +61,11 @@ def _case(resolution: int, breadth_cells: int, threads: int, scheme: str = "emps
     a = 0.1
     l0 = a / resolution
     skin = 0.1  # Params' default skin (in 'step' mode it only widens the list)
+    # 'relative': 'auto' with the relative rebuild test (mps_core.skin)
+    check = dict(rebuild_check="relative") if rebuild == "relative" else {}
     params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2 * a), threads=threads,
-                    scheme=scheme, rebuild=rebuild, skin=skin)
+                    scheme=scheme, rebuild="auto" if rebuild == "relative" else rebuild,
+                    skin=skin, **check)
     parts = dam_break(a, l0, params.re_max, dim=3, tank_length=4.5 * a,
                       breadth=breadth_cells * l0)
     return parts, params
@@ -308,9 +311,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--schemes", nargs="+", default=["emps", "simps"],
                    choices=["emps", "simps"])
     p.add_argument("--scheme", default="emps", help=argparse.SUPPRESS)
-    p.add_argument("--rebuild", default="step", choices=["step", "auto"],
+    p.add_argument("--rebuild", default="step", choices=["step", "auto", "relative"],
                    help="list (and decomposition) every step, as the seed, or 'auto' with a "
-                        "skin of 0.1 re (rebuilt when a particle moved 0.05 re)")
+                        "skin of 0.1 re (rebuilt when a particle moved 0.05 re), or "
+                        "'relative' (auto with the relative rebuild test)")
     p.add_argument("--max-load", type=float, default=0.5,
                    help="refuse to start above this 1-minute load average")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)

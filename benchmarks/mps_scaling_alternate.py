@@ -149,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--breadth-cells", type=int, default=16)
     p.add_argument("--threads", type=int, default=1, help="numba threads per rank")
     p.add_argument("--scheme", default="emps", choices=["emps", "simps"])
-    p.add_argument("--rebuild", default="step", choices=["step", "auto"])
+    p.add_argument("--rebuild", default="step", choices=["step", "auto", "relative"])
     p.add_argument("--warmup", type=int, default=5)
     p.add_argument("--blocks", type=int, default=20)
     p.add_argument("--block", type=int, default=5, help="steps per block")
