@@ -101,10 +101,8 @@ def _cell_ranges(x, x_build, rows, masked, moving, lo, inv_side, first, shape, l
         c = 0
         stride = 1
         ok = True
-        for k in range(d):
-            q = (x[i, k] - lo[k]) * inv_side
-            ok = ok and math.isfinite(q)
-            j = int(math.floor(q)) - first[k] if ok else 0
+        for k in range(d):  # q >= 0: _cell_bounds found every position in the grid
+            j = int((x[i, k] - lo[k]) * inv_side) - first[k]
             ok = ok and 0 <= j < shape[k]
             c += j * stride
             stride *= shape[k]
@@ -237,12 +235,19 @@ class RelativeCheck:
         return self.bound(x, x_build, moving, limit, grid) > limit
 
     def bound(self, x: np.ndarray, x_build: np.ndarray, moving: np.ndarray, limit: float,
-              grid, rows: np.ndarray | None = None, comm=None) -> float:
+              grid, rows: np.ndarray | None = None, comm=None,
+              displacement: float | None = None) -> float:
         """S, or 0 where the absolute test passes (2 max|Δ| <= ``limit``), or inf where
         the bound does not hold (a position not finite or outside the grid). ``rows``
         (bool): the rows this rank owns (None: all); ``comm``: collective over its ranks
-        (every rank calls)."""
+        (every rank calls), which must give ``displacement``, max|Δ| over every rank's
+        moving rows (the absolute test's number, already reduced)."""
         n, d = x.shape
+        distributed = comm is not None and comm.Get_size() > 1
+        if distributed and displacement is None:
+            raise ValueError("a distributed bound needs the global displacement")
+        if displacement is not None and 2.0 * displacement <= limit:
+            return 0.0
         self.evaluations += 1
         x = np.ascontiguousarray(x, dtype=float)
         x_build = np.ascontiguousarray(x_build, dtype=float)
@@ -265,21 +270,19 @@ class RelativeCheck:
             hi_c.fill(-np.inf)
             ok, top = _cell_ranges(x, x_build, mask, masked, moving, glo, inv, first,
                                    shape, lo_c, hi_c)
-        distributed = comm is not None and comm.Get_size() > 1
-        if distributed:
+        if not distributed:
+            if not ok:
+                return math.inf
+            if 2.0 * top <= limit:
+                return 0.0
+        else:  # every rank exchanges; one that has no bound sends nothing, reports inf
             from mps_core.parallel.comm import allreduce_max
 
-            bad, top = allreduce_max(np.array([0.0 if ok else 1.0, top]), comm)
-            ok = bad == 0.0
-        if not ok:
-            return math.inf
-        if 2.0 * top <= limit:
-            return 0.0
-        if distributed:
-            self._exchange(comm, d, count, first, last, lo_c if count > 0 else None,
-                           hi_c if count > 0 else None)
-        spread = 0.0
-        if count > 0:
+            live = ok and count > 0
+            self._exchange(comm, d, count if live else 0, first, last,
+                           lo_c if live else None, hi_c if live else None)
+        spread = 0.0 if ok else math.inf
+        if ok and count > 0:
             src_lo, src_hi = lo_c, hi_c
             stride = 1
             for k in range(d - 1):

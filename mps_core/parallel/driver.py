@@ -682,7 +682,7 @@ class ParallelSimulation(StepLoop):
             pt = self.particles
             due = self._relative.bound(pt.x, pt.extra["x_build"], self._state.moving,
                                        limit, self.grid, rows=self.dec.owned,
-                                       comm=self.comm) > limit
+                                       comm=self.comm, displacement=float(disp)) > limit
             self._relative_s = _time.perf_counter() - t0
         return due, float(hits)
 

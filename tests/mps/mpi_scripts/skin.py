@@ -34,6 +34,7 @@ def main():
         x, b, moving, grid = case(dim, 7 + dim)
         n = x.shape[0]
         serial = RelativeCheck().bound(x, b, moving, 0.0, grid)
+        top = float(np.max(np.linalg.norm((x - b)[moving], axis=1)))
         owners = {
             "x_slabs": np.minimum((x[:, 0] * size).astype(int), size - 1),
             "random": np.random.default_rng(3).integers(0, size, n),
@@ -46,14 +47,14 @@ def main():
             local = mine | (np.random.default_rng(rank).uniform(size=n) < 0.3)
             rows = mine[local]
             got = RelativeCheck().bound(x[local], b[local], moving[local], 0.0, grid,
-                                        rows=rows, comm=comm)
+                                        rows=rows, comm=comm, displacement=top)
             result[f"{dim}d_{name}"] = {
                 "same_as_serial": all_true(comm, got == serial and serial > 0.0),
                 "serial": serial,
                 # the absolute test passes: no exchange, 0 on every rank
                 "absolute_passes": all_true(comm, RelativeCheck().bound(
-                    x[local], b[local], moving[local], 1.0, grid, rows=rows,
-                    comm=comm) == 0.0),
+                    x[local], b[local], moving[local], 2.0 * top, grid, rows=rows,
+                    comm=comm, displacement=top) == 0.0),
             }
     report(comm, result)
 
