@@ -23,6 +23,7 @@ value, a fluid particle outside the domain box, a Courant number above
 from __future__ import annotations
 
 import copy
+import math
 import time as _time
 from collections.abc import Callable
 
@@ -114,6 +115,19 @@ class StepLoop:
         self.timers = dict.fromkeys(phases, 0.0)
         self.collisions = 0
         self.rebuilds = 0
+        #: a bound on the relative displacement of close pairs since the list's build
+        #: (mps_core.skin; inf: unknown, the next rebuild test runs); in the state
+        self._skin_carry = math.inf
+
+    def _carry_skin_bound(self, move: float) -> None:
+        """After the correction moved every particle by at most ``move``: the last test's
+        bound grows by 2 ``move`` (:mod:`mps_core.skin`), valid while 2 ``move`` leaves
+        the cells' side (the list radius) above re; else unknown (the next test runs)."""
+        p = self.params
+        if 2.0 * move <= p.list_radius - p.re_max:
+            self._skin_carry += 2.0 * move
+        else:
+            self._skin_carry = math.inf
 
     def _check_state(self, state: dict) -> None:
         """Refuse a state_dict of another scheme or dimension."""
@@ -133,6 +147,7 @@ class StepLoop:
         counters = state.get("counters", {})
         self.collisions = int(counters.get("collisions", 0))
         self.rebuilds = int(counters.get("rebuilds", 0))
+        self._skin_carry = float(counters.get("skin_bound", math.inf))
 
     def step(self, max_dt: float | None = None) -> float:
         """Advance one step (no longer than ``max_dt``); returns the dt taken (collective
@@ -163,6 +178,7 @@ class StepLoop:
         timers["other"] += t2 - t1
 
         self.scheme.viscosity_and_gravity(pt, st, dt, self.time)
+        self._skin_carry = math.inf  # the particles moved: the next test runs
         t3 = clock()
         timers["viscosity"] += t3 - t2
         self._refresh(pt, ("x", "v"))  # u*, r* of the ghosts
@@ -210,6 +226,7 @@ class StepLoop:
 
         nested = self._nested_s()
         self.scheme.pressure_gradient(pt, st, dt)
+        self._carry_skin_bound(self.scheme.correction_move)
         t8 = clock()
         timers["pressure_gradient"] += t8 - t7 - (self._nested_s() - nested)
         self._refresh(pt, ("x", "v"))  # u^{k+1}, r^{k+1}: the next step's viscosity reads them
@@ -301,6 +318,7 @@ class Simulation(StepLoop):
                                               self.search.radius))
         self._state = None
         self._relative.release()
+        self._skin_carry = 0.0  # a list built where the particles are
         x_build = pt.extra.pop("x_build", None)  # not worth reordering: overwritten below
         # no rows for the dummies (no kernel reads them), their walls by a scan at the
         # first build; walls and dummies never move and the sorts are stable, so later
@@ -343,13 +361,19 @@ class Simulation(StepLoop):
         p = self.params
         if p.skin == 0.0:
             return False
+        limit = p.skin * p.re_max
+        if self._skin_carry <= limit:  # the bound carried across the correction
+            return False
         st = self._state
         x_build = self.particles.extra["x_build"]
         if p.rebuild_check == "relative":
-            return self._relative.due(self.particles.x, x_build, st.moving,
-                                      p.skin * p.re_max, self.search.grid)
-        disp = sk.max_displacement(self.particles.x, x_build, st.moving)
-        return disp > 0.5 * p.skin * p.re_max
+            due, bound = self._relative.due(self.particles.x, x_build, st.moving, limit,
+                                            self.search.grid)
+        else:
+            bound = 2.0 * sk.max_displacement(self.particles.x, x_build, st.moving)
+            due = bound > limit
+        self._skin_carry = bound
+        return due
 
     # checks -----------------------------------------------------------------------------
     def _fail(self, reason: str, i: int = -1):
@@ -423,7 +447,8 @@ class Simulation(StepLoop):
             particles={f: getattr(pt, f).copy() for f in FIELDS},
             extra={k: v.copy() for k, v in pt.extra.items()},
             scheme_stats=copy.deepcopy(self.scheme.stats),
-            counters=dict(collisions=self.collisions, rebuilds=self.rebuilds),
+            counters=dict(collisions=self.collisions, rebuilds=self.rebuilds,
+                          skin_bound=self._skin_carry),
             params=self.params.to_dict(), scheme=self.scheme.name,
         )
 

@@ -23,8 +23,17 @@ tests of that condition (``Params.rebuild_check``):
   also gives max|Δ|), d - 1 over the cells and one over the occupied cells; it runs only
   once the absolute test has failed since the build.
 
-Each test alone proves the list valid, so ``"relative"`` rebuilds only when both fail.
-Both are functions of (x, b) only: a restart makes the same decisions.
+Each test alone proves the list valid, so ``"relative"`` rebuilds only when both fail:
+it rebuilds iff B = min(2 max|Δ|, S) > s re, B bounding |Δ_i - Δ_j| for the pairs closer
+than a cell side (the list radius re (1 + s)).
+
+Carried bound: the drivers test before the pressure phase (at r*) and again at the start of
+the next step, after the correction has moved every particle by at most
+c = max |dt u'|. The pairs within re after it were closer than re + 2c <= re (1 + s) before
+(when 2c <= s re), so B + 2c bounds them: where it is <= s re the second test keeps the list
+without a pass over the particles. The carried number is part of the state (a restart makes
+the same decisions), and the absolute test keeps its decisions exactly (2 max|Δ| grows by at
+most 2c).
 
 Cells are those of the run's bucket grid (side: the list radius), numbered by their
 coordinates in the whole grid, over the window of the particles' cells and one cell
@@ -224,30 +233,34 @@ class RelativeCheck:
         self.armed = False
 
     def due(self, x: np.ndarray, x_build: np.ndarray, moving: np.ndarray, limit: float,
-            grid) -> bool:
-        """Whether the list built at ``x_build`` must be rebuilt at ``x`` (skin distance
-        ``limit`` = s re) over the cells of ``grid`` (a serial run's
-        :class:`mps_core.neighbours.BucketGrid`)."""
+            grid) -> tuple[bool, float]:
+        """(whether the list built at ``x_build`` must be rebuilt at ``x``, the bound B of
+        :meth:`bound`), for the skin distance ``limit`` = s re over the cells of ``grid``
+        (a serial run's :class:`mps_core.neighbours.BucketGrid`)."""
         if not self.armed:
-            if max_displacement(x, x_build, moving) <= 0.5 * limit:
-                return False
+            top = max_displacement(x, x_build, moving)
+            if 2.0 * top <= limit:
+                return False, 2.0 * top
             self.armed = True
-        return self.bound(x, x_build, moving, limit, grid) > limit
+        b = self.bound(x, x_build, moving, limit, grid)
+        return b > limit, b
 
     def bound(self, x: np.ndarray, x_build: np.ndarray, moving: np.ndarray, limit: float,
               grid, rows: np.ndarray | None = None, comm=None,
               displacement: float | None = None) -> float:
-        """S, or 0 where the absolute test passes (2 max|Δ| <= ``limit``), or inf where
-        the bound does not hold (a position not finite or outside the grid). ``rows``
-        (bool): the rows this rank owns (None: all); ``comm``: collective over its ranks
-        (every rank calls), which must give ``displacement``, max|Δ| over every rank's
-        moving rows (the absolute test's number, already reduced)."""
+        """B = min(2 max|Δ|, S), a bound on |Δ_i - Δ_j| for the pairs closer than the
+        cell side (S is computed only where 2 max|Δ| > ``limit``, so "rebuild iff
+        B > limit" is the decision), or inf where the bound does not hold (a position not
+        finite or outside the grid). ``rows`` (bool): the rows this rank owns (None: all);
+        ``comm``: collective over its ranks (every rank calls), which must give
+        ``displacement``, max|Δ| over every rank's moving rows (the absolute test's
+        number, already reduced)."""
         n, d = x.shape
         distributed = comm is not None and comm.Get_size() > 1
         if distributed and displacement is None:
             raise ValueError("a distributed bound needs the global displacement")
         if displacement is not None and 2.0 * displacement <= limit:
-            return 0.0
+            return 2.0 * displacement
         self.evaluations += 1
         x = np.ascontiguousarray(x, dtype=float)
         x_build = np.ascontiguousarray(x_build, dtype=float)
@@ -274,9 +287,11 @@ class RelativeCheck:
             if not ok:
                 return math.inf
             if 2.0 * top <= limit:
-                return 0.0
+                return 2.0 * top
         else:  # every rank exchanges; one that has no bound sends nothing, reports inf
             from mps_core.parallel.comm import allreduce_max
+
+            top = displacement
 
             live = ok and count > 0
             self._exchange(comm, d, count if live else 0, first, last,
@@ -295,7 +310,7 @@ class RelativeCheck:
                                            int(shape[d - 1])))
         if distributed:
             spread = float(allreduce_max(np.array([spread]), comm)[0])
-        return spread
+        return min(2.0 * top, spread)
 
     @staticmethod
     def _exchange(comm, d: int, count: int, first: np.ndarray, last: np.ndarray,

@@ -305,6 +305,7 @@ class ParallelSimulation(StepLoop):
         self._track_build = params.rebuild == "auto" or params.skin > 0.0
         self._relative = RelativeCheck()  # rebuild_check = "relative"
         self._relative_s = 0.0
+        self._move_local = -1.0  # the correction's largest move, until _check reduces it
         self.method, self.threshold = method, float(threshold)
         if int(halo_layers) != halo_layers or halo_layers < 1:
             raise ValueError(f"halo_layers must be a positive integer, got {halo_layers!r}")
@@ -486,6 +487,8 @@ class ParallelSimulation(StepLoop):
             self._state.start, self._state.index, self.params.list_radius)
         self._state = None
         self._relative.release()
+        if not at_build:
+            self._skin_carry = 0.0  # a list built where the particles are
         t0 = _time.perf_counter()
         if at_build:
             pt.extra["x_now"] = pt.x
@@ -669,22 +672,33 @@ class ParallelSimulation(StepLoop):
             load = np.array(self.comm.allgather(int(self.cost.load.sum())), dtype=float)
             if load.sum() > 0 and load.max() / load.mean() - 1.0 > self.threshold:
                 self._rebalance_now = forced = True  # rebalance on the measured loads
+        limit = p.skin * p.re_max
+        # the bound carried across the correction keeps the list without a pass (the
+        # same number on every rank: its parts were reduced)
+        carried = p.skin > 0.0 and self._skin_carry <= limit
         disp = 0.0
-        if p.skin > 0.0 and not forced:
+        if p.skin > 0.0 and not forced and not carried:
             disp = sk.max_displacement(self.particles.x, self.particles.extra["x_build"],
                                        self._state.moving)
         disp, hits = allreduce_max(np.array([disp, float(hits)]), self.comm)
-        limit = p.skin * p.re_max
-        due = forced or (p.skin > 0.0 and disp > 0.5 * limit)
-        if due and not forced and p.rebuild_check == "relative":
+        if forced or p.skin == 0.0 or carried:
+            return forced, float(hits)
+        bound = 2.0 * disp
+        if bound > limit and p.rebuild_check == "relative":
             # collective over the owned rows: the serial test's number (mps_core.skin)
             t0 = _time.perf_counter()
             pt = self.particles
-            due = self._relative.bound(pt.x, pt.extra["x_build"], self._state.moving,
-                                       limit, self.grid, rows=self.dec.owned,
-                                       comm=self.comm, displacement=float(disp)) > limit
+            bound = self._relative.bound(pt.x, pt.extra["x_build"], self._state.moving,
+                                         limit, self.grid, rows=self.dec.owned,
+                                         comm=self.comm, displacement=float(disp))
             self._relative_s = _time.perf_counter() - t0
-        return due, float(hits)
+        self._skin_carry = bound
+        return bound > limit, float(hits)
+
+    def _carry_skin_bound(self, move: float) -> None:
+        """The correction's largest move on this rank: reduced with the step's checks
+        (:meth:`_check`), which then carry the bound (:meth:`StepLoop._carry_skin_bound`)."""
+        self._move_local = float(move)
 
     # checks -----------------------------------------------------------------------------
     def _check(self, phase: str = "") -> None:
@@ -707,7 +721,7 @@ class ParallelSimulation(StepLoop):
         # [code, gid, x(3) | has fast, |u|, gid, x(3) | counts by kind | collisions]
         d = pt.dim
         counts = self._local_kind_counts()
-        report = np.zeros(_REPORT + counts.size)
+        report = np.zeros(_REPORT + counts.size + 1)
         if code:
             report[0:2] = code, pt.gid[i]
             report[2:2 + d] = pt.x[i]
@@ -716,12 +730,17 @@ class ParallelSimulation(StepLoop):
             report[5:8] = 1.0, vj, pt.gid[j]
             report[8:8 + d] = pt.x[j]
         report[_REPORT - 1] = self._collisions_local
-        report[_REPORT:] = counts
+        report[_REPORT:-1] = counts
+        report[-1] = self._move_local  # the correction's largest move (-1: none since)
+        self._move_local = -1.0
         table = np.empty((self.size, report.size))
         self.comm.Allgather(report, table)
         reports = [(None if r[0] == 0 else (int(r[0]), int(r[1]), r[2:2 + d].tolist()),
                     None if r[5] == 0 else (float(r[6]), int(r[7]), r[8:8 + d].tolist()),
-                    r[_REPORT:], int(r[_REPORT - 1])) for r in table]
+                    r[_REPORT:-1], int(r[_REPORT - 1])) for r in table]
+        move = float(table[:, -1].max())
+        if move >= 0.0:
+            StepLoop._carry_skin_bound(self, move)
         self._collisions_local = 0
         self.collisions += sum(r[3] for r in reports)
         fails = sorted(r[0] for r in reports if r[0] is not None)
@@ -843,7 +862,8 @@ class ParallelSimulation(StepLoop):
             particles={f: getattr(full, f) for f in FIELDS},
             extra={k: v for k, v in full.extra.items() if k != X_DECOMPOSITION},
             scheme_stats=copy.deepcopy(self.scheme.stats),
-            counters=dict(collisions=self.collisions, rebuilds=self.rebuilds),
+            counters=dict(collisions=self.collisions, rebuilds=self.rebuilds,
+                          skin_bound=self._skin_carry),
             params=self.params.to_dict(), scheme=self.scheme.name,
             parallel=dict(ranks=self.size, method=self.method,
                           rebalances=int(self.dec.rebalances)),

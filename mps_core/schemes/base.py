@@ -105,6 +105,7 @@ class Scheme:
         self.laplacian_ops = (self.gradient_ops if params.laplacian == params.gradient
                               else get_operator_set(params.laplacian, params))
         self._work = np.zeros((0, d))  # the Laplacian of u, later the gradient of P
+        self.correction_move = 0.0
         self.stats: dict = {}
         #: halo hook of a distributed run, ``exchange(particles, names)``: refreshes the
         #: ghost rows of the named arrays from their owners (None: serial, nothing to do)
@@ -174,5 +175,7 @@ class Scheme:
         else:
             self.refresh(particles, ("p",))  # the neighbours' P
         self.gradient_ops.gradient(ops, particles.p, st.moving, self.gradient_form, grad)
-        kernels.correction(particles.x, particles.v, grad, -dt / self.params.rho, dt,
-                           st.moving)
+        #: max |dt u'| of the owned particles: how far the correction moved them (the
+        #: driver carries its list's rebuild bound across it, :mod:`mps_core.skin`)
+        self.correction_move = kernels.correction(particles.x, particles.v, grad,
+                                                  -dt / self.params.rho, dt, st.moving)

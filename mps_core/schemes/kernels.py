@@ -69,14 +69,24 @@ def predictor(x, v, lap, g, nu, dt, moving):
 
 @njit(**PARALLEL)
 def correction(x, v, grad, coef, dt, moving):
-    """u' = coef grad (coef = -dt/ρ); u = u* + u'; r = r* + dt u' for the moving particles."""
+    """u' = coef grad (coef = -dt/ρ); u = u* + u'; r = r* + dt u' for the moving particles.
+    Returns max |dt u'| (the largest move; inf if one is not finite: a reduction)."""
     n, d = x.shape
+    top = 0.0
+    bad = 0
     for i in prange(n):
+        s = 0.0
         if moving[i]:
             for k in range(d):
                 du = coef * grad[i, k]
                 v[i, k] += du
                 x[i, k] += dt * du
+                s += (dt * du) * (dt * du)
+        if np.isfinite(s):
+            top = max(top, s)
+        else:
+            bad += 1
+    return math.sqrt(top) if bad == 0 else np.inf
 
 
 @njit(**PARALLEL)

@@ -51,10 +51,10 @@ def main():
             result[f"{dim}d_{name}"] = {
                 "same_as_serial": all_true(comm, got == serial and serial > 0.0),
                 "serial": serial,
-                # the absolute test passes: no exchange, 0 on every rank
+                # the absolute test passes: no exchange, its bound 2 max|Δ| on every rank
                 "absolute_passes": all_true(comm, RelativeCheck().bound(
                     x[local], b[local], moving[local], 2.0 * top, grid, rows=rows,
-                    comm=comm, displacement=top) == 0.0),
+                    comm=comm, displacement=top) == 2.0 * top),
             }
     report(comm, result)
 
