@@ -139,9 +139,42 @@ def dam_runs():
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_relative_check_keeps_every_pair_within_re_in_the_list(dam_runs, dim):
-    run = dam_runs[dim, "relative"]
+@pytest.mark.parametrize("check", ["absolute", "relative"])
+def test_a_kept_list_holds_every_pair_within_re(dam_runs, dim, check):
+    """After every step the list that the next step keeps (the carried bound or a test
+    said so) lacks no pair within re (brute force)."""
+    run = dam_runs[dim, check]
     assert run["kept"] > 200 and run["missing"] == 0
+
+
+def _uncarried(sim):
+    """The driver without the bound carried across the correction: every check tests."""
+    sim._carry_skin_bound = lambda move: setattr(sim, "_skin_carry", float("inf"))
+    return sim
+
+
+def test_the_carried_bound_changes_no_decision_of_the_absolute_test():
+    """2 max|Δ| grows by at most 2 max|dt u'| across the correction, so skipping the test
+    while the carried bound holds rebuilds at the very same steps: the same particles to
+    the bit."""
+    a, b = _dam(2, "absolute"), _uncarried(_dam(2, "absolute"))
+    for _ in range(150):
+        a.step()
+        b.step()
+    assert a.rebuilds == b.rebuilds > 5
+    for f in ("x", "v", "p"):
+        assert np.array_equal(getattr(a.particles, f), getattr(b.particles, f)), f
+
+
+def test_the_carried_bound_halves_the_relative_tests():
+    """Measured (2D dam break, 250 steps): 0.39 relative tests per step with the bound
+    carried, 0.73 without; 12 rebuilds either way."""
+    a, b = _dam(2, "relative"), _uncarried(_dam(2, "relative"))
+    for _ in range(250):
+        a.step()
+        b.step()
+    assert a._relative.evaluations < 0.7 * b._relative.evaluations
+    assert a.rebuilds <= b.rebuilds
 
 
 @pytest.mark.parametrize("dim", [2, 3])
