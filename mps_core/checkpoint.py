@@ -9,7 +9,7 @@ scalars, lists and tuples, and further mappings, e.g.::
                    "body": int32, "gid": int64},
      "extra": {"u_star": (n, d) float64, ...},     # Particles.extra: follows "particles"
      "params": {"g": (0.0, -9.81), "scheme": "emps", "dt": None, ...},
-     "counters": {"collisions": 12, "rebuilds": 3}}
+     "counters": {"collisions": 12, "rebuilds": 3, "skin_bound": 0.0012}}
 
 File layout (HDF5): the state lives under the group ``/state``. A mapping is a group; an
 array is a dataset with its dtype, shape and bytes unchanged (float64 bit for bit; only
