@@ -20,12 +20,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import subprocess
 import sys
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -154,26 +150,12 @@ def main(argv: list[str] | None = None) -> int:
         if result is not None:
             sys.stdout.write("RESULT " + json.dumps(result) + "\n")
         return 0
-    mpiexec = Path(sys.executable).parent / "mpiexec"
-    cmd = [str(mpiexec), "-n", str(args.ranks), sys.executable, str(Path(__file__).resolve()),
-           "--worker", *(argv if argv is not None else sys.argv[1:])]
-    env = dict(os.environ, NUMBA_NUM_THREADS=str(args.threads),
-               OMP_NUM_THREADS=str(args.threads),
-               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    started = datetime.now(UTC).isoformat(timespec="seconds")
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, check=False)
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
-    if proc.returncode or len(lines) != 1:
-        print(f"mps_rebuild_check: {' '.join(cmd)} failed ({proc.returncode}):\n"
-              f"{proc.stdout}\n{proc.stderr}", file=sys.stderr)
+    from mps_scaling_alternate import launch_workers
+
+    result = launch_workers(Path(__file__), argv if argv is not None else sys.argv[1:],
+                            args.ranks, args.threads)
+    if result is None:
         return 1
-    result = json.loads(lines[0][len("RESULT "):])
-    result.update(started=started, threads_per_rank=args.threads,
-                  load_average_1min_after=os.getloadavg()[0],
-                  machine={"node": platform.node(), "cpus": os.cpu_count(),
-                           "python": platform.python_version()},
-                  command=" ".join(["python", "benchmarks/mps_rebuild_check.py",
-                                    *(argv if argv is not None else sys.argv[1:])]))
     from swe_stage.atomic import write_json_atomic
 
     write_json_atomic(args.out, result)

@@ -142,6 +142,32 @@ def worker(args: argparse.Namespace) -> dict | None:
             "parallel_timers_s_per_rank": par_timers, **ceiling}
 
 
+def launch_workers(script: Path, argv: list[str], ranks: int, threads: int) -> dict | None:
+    """Run ``script --worker ARGV`` on ``ranks`` ranks of the mpich wheel's ``mpiexec``
+    (``threads`` numba threads each) and return rank 0's ``RESULT`` line with the start
+    time, the machine and the command added; None (and the output on stderr) if it
+    failed."""
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    cmd = [str(mpiexec), "-n", str(ranks), sys.executable, str(script.resolve()),
+           "--worker", *argv]
+    env = dict(os.environ, NUMBA_NUM_THREADS=str(threads), OMP_NUM_THREADS=str(threads),
+               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    started = datetime.now(UTC).isoformat(timespec="seconds")
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, check=False)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    if proc.returncode or len(lines) != 1:
+        print(f"{script.stem}: {' '.join(cmd)} failed ({proc.returncode}):\n"
+              f"{proc.stdout}\n{proc.stderr}", file=sys.stderr)
+        return None
+    result = json.loads(lines[0][len("RESULT "):])
+    result.update(started=started, threads_per_rank=threads,
+                  load_average_1min_after=os.getloadavg()[0],
+                  machine={"node": platform.node(), "cpus": os.cpu_count(),
+                           "python": platform.python_version()},
+                  command=" ".join(["python", f"benchmarks/{script.name}", *argv]))
+    return result
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--ranks", type=int, default=2)
@@ -164,26 +190,10 @@ def main(argv: list[str] | None = None) -> int:
         if result is not None:
             sys.stdout.write("RESULT " + json.dumps(result) + "\n")
         return 0
-    mpiexec = Path(sys.executable).parent / "mpiexec"
-    cmd = [str(mpiexec), "-n", str(args.ranks), sys.executable, str(Path(__file__).resolve()),
-           "--worker", *(argv if argv is not None else sys.argv[1:])]
-    env = dict(os.environ, NUMBA_NUM_THREADS=str(args.threads),
-               OMP_NUM_THREADS=str(args.threads),
-               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    started = datetime.now(UTC).isoformat(timespec="seconds")
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, check=False)
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
-    if proc.returncode or len(lines) != 1:
-        print(f"mps_scaling_alternate: {' '.join(cmd)} failed ({proc.returncode}):\n"
-              f"{proc.stdout}\n{proc.stderr}", file=sys.stderr)
+    result = launch_workers(Path(__file__), argv if argv is not None else sys.argv[1:],
+                            args.ranks, args.threads)
+    if result is None:
         return 1
-    result = json.loads(lines[0][len("RESULT "):])
-    result.update(started=started, threads_per_rank=args.threads,
-                  load_average_1min_after=os.getloadavg()[0],
-                  machine={"node": platform.node(), "cpus": os.cpu_count(),
-                           "python": platform.python_version()},
-                  command=" ".join(["python", "benchmarks/mps_scaling_alternate.py",
-                                    *(argv if argv is not None else sys.argv[1:])]))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_suffix(".tmp")
     tmp.write_text(json.dumps(result, indent=2) + "\n")

@@ -151,25 +151,31 @@ def _merge_ranges(cells, ranges, lo_c, hi_c):
             hi_c[c, k] = max(hi_c[c, k], ranges[m, d + k])
 
 
+@njit(inline="always", **SERIAL)
+def _range_along(lo, hi, c, k, q, stride, extent):
+    """(min of lo, max of hi) over cells c - stride, c, c + stride, component k, for the
+    cell at position q of ``extent`` along the axis of ``stride`` (the edge cells use
+    the neighbours they have)."""
+    a = lo[c, k]
+    b = hi[c, k]
+    if q > 0:
+        a = min(a, lo[c - stride, k])
+        b = max(b, hi[c - stride, k])
+    if q < extent - 1:
+        a = min(a, lo[c + stride, k])
+        b = max(b, hi[c + stride, k])
+    return a, b
+
+
 @njit(**SERIAL)
 def _spread_along(lo, hi, lo_out, hi_out, stride, extent):
-    """lo_out/hi_out[c] = min/max of lo/hi over cells c - stride, c, c + stride along one
-    axis of ``extent`` cells of ``stride`` (the edge cells use the neighbours they have)."""
+    """lo_out/hi_out[c] = :func:`_range_along` of every cell along one axis."""
     nc, d = lo.shape
     q = 0  # the cell's position along the axis, counted without a division
     r = 0
     for c in range(nc):
         for k in range(d):
-            a = lo[c, k]
-            b = hi[c, k]
-            if q > 0:
-                a = min(a, lo[c - stride, k])
-                b = max(b, hi[c - stride, k])
-            if q < extent - 1:
-                a = min(a, lo[c + stride, k])
-                b = max(b, hi[c + stride, k])
-            lo_out[c, k] = a
-            hi_out[c, k] = b
+            lo_out[c, k], hi_out[c, k] = _range_along(lo, hi, c, k, q, stride, extent)
         r += 1
         if r == stride:
             r = 0
@@ -191,14 +197,7 @@ def _largest_spread(lo, hi, lo_r, hi_r, stride, extent):
         q = c // stride
         s2 = 0.0
         for k in range(d):
-            a = lo_r[c, k]
-            b = hi_r[c, k]
-            if q > 0:
-                a = min(a, lo_r[c - stride, k])
-                b = max(b, hi_r[c - stride, k])
-            if q < extent - 1:
-                a = min(a, lo_r[c + stride, k])
-                b = max(b, hi_r[c + stride, k])
+            a, b = _range_along(lo_r, hi_r, c, k, q, stride, extent)
             e = max(hi[c, k] - a, b - lo[c, k])
             s2 += e * e
         top = max(top, s2)
