@@ -19,7 +19,6 @@ distributed.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -145,17 +144,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    if args.worker:
-        result = worker(args)
-        if result is not None:
-            sys.stdout.write("RESULT " + json.dumps(result) + "\n")
-        return 0
-    from mps_scaling_alternate import launch_workers
+    from mps_scaling_alternate import worker_or_launch
 
-    result = launch_workers(Path(__file__), argv if argv is not None else sys.argv[1:],
-                            args.ranks, args.threads)
+    result = worker_or_launch(worker, args, argv, Path(__file__))
     if result is None:
-        return 1
+        return 0 if args.worker else 1
     from swe_stage.atomic import write_json_atomic
 
     write_json_atomic(args.out, result)

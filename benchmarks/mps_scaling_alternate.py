@@ -142,6 +142,20 @@ def worker(args: argparse.Namespace) -> dict | None:
             "parallel_timers_s_per_rank": par_timers, **ceiling}
 
 
+def worker_or_launch(worker_fn, args: argparse.Namespace, argv: list[str] | None,
+                     script: Path) -> dict | None:
+    """In a ``--worker`` process, run ``worker_fn(args)`` and print rank 0's ``RESULT``
+    line (returns None); else launch the workers (:func:`launch_workers`) and return
+    their result (None if they failed)."""
+    if args.worker:
+        result = worker_fn(args)
+        if result is not None:
+            sys.stdout.write("RESULT " + json.dumps(result) + "\n")
+        return None
+    return launch_workers(script, argv if argv is not None else sys.argv[1:], args.ranks,
+                          args.threads)
+
+
 def launch_workers(script: Path, argv: list[str], ranks: int, threads: int) -> dict | None:
     """Run ``script --worker ARGV`` on ``ranks`` ranks of the mpich wheel's ``mpiexec``
     (``threads`` numba threads each) and return rank 0's ``RESULT`` line with the start
@@ -185,19 +199,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    if args.worker:
-        result = worker(args)
-        if result is not None:
-            sys.stdout.write("RESULT " + json.dumps(result) + "\n")
-        return 0
-    result = launch_workers(Path(__file__), argv if argv is not None else sys.argv[1:],
-                            args.ranks, args.threads)
+    result = worker_or_launch(worker, args, argv, Path(__file__))
     if result is None:
-        return 1
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    tmp.replace(args.out)
+        return 0 if args.worker else 1
+    from swe_stage.atomic import write_json_atomic
+
+    write_json_atomic(args.out, result)
     q = result["efficiency_block_quartiles"]
     print(f"mps_scaling_alternate: {result['scheme']} {result['rebuild']}, {args.ranks} ranks: "
           f"serial {result['serial_s_per_step'] * 1e3:.1f} ms/step, distributed "
