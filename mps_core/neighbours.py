@@ -110,22 +110,32 @@ def bucket_of(x: np.ndarray, lo, side: float, shape, out: np.ndarray) -> int:
                                  np.zeros(0, dtype=np.int64), out))
 
 
+#: the ``rows`` argument of an unmasked call
+_ALL_ROWS = np.ones(1, dtype=np.bool_)
+
+
 @njit(**SERIAL)
-def _bounds(x, low, high):
-    """low[k], high[k] = the smallest and largest x[:, k] (numpy's reduction along the
-    first axis of an (n, 3) array is strided: 15x slower); False if one is not finite."""
+def _bounds(x, low, high, rows, masked):
+    """low[k], high[k] = the smallest and largest x[:, k] over ``rows`` (bool; all rows
+    when not ``masked``); returns how many rows it took, -1 if a bound is not finite
+    (numpy's reduction along the first axis of an (n, 3) array is strided: 15x slower)."""
     n, d = x.shape
-    for k in range(d):
-        low[k] = x[0, k]
-        high[k] = x[0, k]
-    for i in range(1, n):
+    count = 0
+    for i in range(n):
+        if masked and not rows[i]:
+            continue
         for k in range(d):
-            low[k] = min(low[k], x[i, k])
-            high[k] = max(high[k], x[i, k])
-    finite = True
+            if count == 0:
+                low[k] = x[i, k]
+                high[k] = x[i, k]
+            else:
+                low[k] = min(low[k], x[i, k])
+                high[k] = max(high[k], x[i, k])
+        count += 1
     for k in range(d):
-        finite &= math.isfinite(low[k]) and math.isfinite(high[k])
-    return finite
+        if count and not (math.isfinite(low[k]) and math.isfinite(high[k])):
+            return -1
+    return count
 
 
 def bucket_window(grid: BucketGrid, x: np.ndarray, ids: np.ndarray | None = None,
@@ -147,7 +157,7 @@ def bucket_window(grid: BucketGrid, x: np.ndarray, ids: np.ndarray | None = None
     first = np.zeros(3, dtype=np.int64)
     last = shape - 1  # the whole grid for no positions or a non-finite one
     low, high = np.empty(d), np.empty(d)
-    if n and _bounds(x, low, high):
+    if n and _bounds(x, low, high, _ALL_ROWS, False) > 0:
         corners = np.empty(2, dtype=np.int64)
         bucket_of(np.stack([low, high]), grid.lo, grid.side, shape, corners)
         first[:] = _decompose(corners[0], shape)

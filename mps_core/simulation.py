@@ -119,6 +119,22 @@ class StepLoop:
         #: (mps_core.skin; inf: unknown, the next rebuild test runs); in the state
         self._skin_carry = math.inf
 
+    def _skin_decision(self, displacement: float, grid, rows=None, comm=None) -> bool:
+        """Whether the list must be rebuilt, from ``displacement`` = max|Δ| over every
+        rank's moving particles: its bound B (2 max|Δ|; with ``rebuild_check =
+        "relative"`` min(2 max|Δ|, S) over the cells of ``grid``, collective over ``comm``
+        on the ``rows`` a rank owns) over the skin. B is kept as the carried bound."""
+        p = self.params
+        limit = p.skin * p.re_max
+        bound = 2.0 * displacement
+        if bound > limit and p.rebuild_check == "relative":
+            pt = self.particles
+            bound = self._relative.bound(pt.x, pt.extra["x_build"], self._state.moving,
+                                         limit, grid, rows=rows, comm=comm,
+                                         displacement=displacement)
+        self._skin_carry = bound
+        return bound > limit
+
     def _carry_skin_bound(self, move: float) -> None:
         """After the correction moved every particle by at most ``move``: the last test's
         bound grows by 2 ``move`` (:mod:`mps_core.skin`), valid while 2 ``move`` leaves
@@ -364,16 +380,9 @@ class Simulation(StepLoop):
         limit = p.skin * p.re_max
         if self._skin_carry <= limit:  # the bound carried across the correction
             return False
-        st = self._state
-        x_build = self.particles.extra["x_build"]
-        if p.rebuild_check == "relative":
-            due, bound = self._relative.due(self.particles.x, x_build, st.moving, limit,
-                                            self.search.grid)
-        else:
-            bound = 2.0 * sk.max_displacement(self.particles.x, x_build, st.moving)
-            due = bound > limit
-        self._skin_carry = bound
-        return due
+        disp = sk.max_displacement(self.particles.x, self.particles.extra["x_build"],
+                                   self._state.moving)
+        return self._skin_decision(disp, self.search.grid)
 
     # checks -----------------------------------------------------------------------------
     def _fail(self, reason: str, i: int = -1):

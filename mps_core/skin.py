@@ -19,9 +19,9 @@ tests of that condition (``Params.rebuild_check``):
 
   for each such pair. Walls and dummies (Δ = 0) take part, so a fluid particle next to a
   wall is charged its own displacement, once; fluid that moves together (a falling column
-  away from the walls) keeps its list. The test costs one pass over the particles (which
-  also gives max|Δ|), d - 1 over the cells and one over the occupied cells; it runs only
-  once the absolute test has failed since the build.
+  away from the walls) keeps its list. The test costs two passes over the particles (the
+  bounds of their cells, then the ranges), d - 1 over the cells and one over the occupied
+  cells; it runs only where the absolute test fails.
 
 Each test alone proves the list valid, so ``"relative"`` rebuilds only when both fail:
 it rebuilds iff B = min(2 max|Δ|, S) > s re, B bounding |Δ_i - Δ_j| for the pairs closer
@@ -52,31 +52,8 @@ import numpy as np
 from numba import njit
 
 from mps_core.jit import SERIAL
+from mps_core.neighbours import _ALL_ROWS, _bounds
 from mps_core.schemes.kernels import max_displacement
-
-
-@njit(**SERIAL)
-def _cell_bounds(x, rows, masked, lo, inv_side, grid_shape, first, last):
-    """first/last[k] = the smallest/largest cell coordinate (in the whole grid: cells of
-    side 1/``inv_side`` from ``lo``, ``grid_shape`` of them) of the positions of ``rows``
-    (all when not ``masked``); returns the number of them, or -1 if a position is not
-    finite or outside the grid (the domain box: the step's check stops the run)."""
-    n, d = x.shape
-    count = 0
-    for i in range(n):
-        if masked and not rows[i]:
-            continue
-        for k in range(d):
-            q = (x[i, k] - lo[k]) * inv_side
-            if not (q >= 0.0 and q < grid_shape[k]):  # NaN fails too
-                return -1
-            c = int(math.floor(q))
-            if count == 0 or c < first[k]:
-                first[k] = c
-            if count == 0 or c > last[k]:
-                last[k] = c
-        count += 1
-    return count
 
 
 @njit(**SERIAL)
@@ -91,16 +68,14 @@ def _flush(c, lo, hi, a0, a1, a2, b0, b1, b2, d):
 
 
 @njit(**SERIAL)
-def _cell_ranges(x, x_build, rows, masked, moving, lo, inv_side, first, shape, lo_c, hi_c):
+def _cell_ranges(x, x_build, rows, masked, lo, inv_side, first, shape, lo_c, hi_c):
     """lo_c/hi_c[c, k] = min/max of Δ_k = x_k - x_build_k over the ``rows`` in cell c of
-    the window of ``shape`` cells from cell ``first`` (x fastest); returns (False, inf) if
-    a position falls outside the window or a Δ is not finite (the bound then does not
-    hold), else (True, max |Δ| over the ``moving`` rows): the absolute test's number from
-    the same pass. Runs of rows in one cell (the bucket order of the last build) are
-    reduced in registers."""
+    the window of ``shape`` cells from cell ``first`` (x fastest); returns False if a
+    position falls outside the window or a Δ is not finite (the bound then does not
+    hold). Runs of rows in one cell (the bucket order of the last build) are reduced in
+    registers."""
     n, d = x.shape
     inf = math.inf
-    top = 0.0
     c_run = -1
     a0 = a1 = a2 = inf
     b0 = b1 = b2 = -inf
@@ -110,7 +85,7 @@ def _cell_ranges(x, x_build, rows, masked, moving, lo, inv_side, first, shape, l
         c = 0
         stride = 1
         ok = True
-        for k in range(d):  # q >= 0: _cell_bounds found every position in the grid
+        for k in range(d):  # q >= 0: the window holds the bounds of the positions
             j = int((x[i, k] - lo[k]) * inv_side) - first[k]
             ok = ok and 0 <= j < shape[k]
             c += j * stride
@@ -118,11 +93,8 @@ def _cell_ranges(x, x_build, rows, masked, moving, lo, inv_side, first, shape, l
         e0 = x[i, 0] - x_build[i, 0]
         e1 = x[i, 1] - x_build[i, 1]
         e2 = x[i, 2] - x_build[i, 2] if d == 3 else 0.0
-        r2 = e0 * e0 + e1 * e1 + e2 * e2
-        if not (ok and math.isfinite(r2)):
-            return False, inf
-        if moving[i]:
-            top = max(top, r2)
+        if not (ok and math.isfinite(e0 + e1 + e2)):
+            return False
         if c != c_run:
             if c_run >= 0:
                 _flush(c_run, lo_c, hi_c, a0, a1, a2, b0, b1, b2, d)
@@ -137,7 +109,7 @@ def _cell_ranges(x, x_build, rows, masked, moving, lo, inv_side, first, shape, l
         b2 = max(b2, e2)
     if c_run >= 0:
         _flush(c_run, lo_c, hi_c, a0, a1, a2, b0, b1, b2, d)
-    return True, math.sqrt(top)
+    return True
 
 
 @njit(**SERIAL)
@@ -204,45 +176,28 @@ def _largest_spread(lo, hi, lo_r, hi_r, stride, extent):
     return math.sqrt(top)
 
 
-_ALL = np.ones(1, dtype=np.bool_)
-
-
 class RelativeCheck:
     """The relative test of the module docstring over the cells of a bucket grid (its
-    side, the list radius, is >= re), with the cell arrays kept between calls. The decision
-    is "rebuild iff 2 max|Δ| > s re and S > s re" (each test alone proves the list valid):
-    a function of (x, b) only, whichever kernels computed it and on however many ranks."""
+    side, the list radius, is >= re), with the cell arrays kept for a list's life. The
+    decision is "rebuild iff B = min(2 max|Δ|, S) > s re" (each test alone proves the list
+    valid): a function of (x, b) only, on however many ranks."""
 
     def __init__(self) -> None:
-        self._arrays: tuple[np.ndarray, ...] = ()
-        self.evaluations = 0  #: calls of :meth:`bound` (each a pass over the particles)
-        #: the absolute test failed since the last build: the next tests take max|Δ| from
-        #: the cell pass (one read of x and b instead of two; serial runs)
-        self.armed = False
+        self._buffers: tuple[np.ndarray, ...] = ()
+        self.evaluations = 0  #: calls of :meth:`bound` that binned the particles
 
     def _cells(self, nc: int, d: int) -> tuple[np.ndarray, ...]:
-        if not self._arrays or self._arrays[0].shape != (nc, d):
-            self._arrays = ()
-            self._arrays = tuple(np.empty((nc, d)) for _ in range(6))
-        return self._arrays
+        """Six (nc, d) cell arrays: views of buffers grown with some slack (the window
+        changes from test to test as the particles move), so a list's tests allocate
+        about once."""
+        if not self._buffers or self._buffers[0].size < nc * d:
+            self._buffers = ()
+            self._buffers = tuple(np.empty(int(1.25 * nc * d)) for _ in range(6))
+        return tuple(b[:nc * d].reshape(nc, d) for b in self._buffers)
 
     def release(self) -> None:
-        """Let the cell arrays go (a rebuild: the window changes)."""
-        self._arrays = ()
-        self.armed = False
-
-    def due(self, x: np.ndarray, x_build: np.ndarray, moving: np.ndarray, limit: float,
-            grid) -> tuple[bool, float]:
-        """(whether the list built at ``x_build`` must be rebuilt at ``x``, the bound B of
-        :meth:`bound`), for the skin distance ``limit`` = s re over the cells of ``grid``
-        (a serial run's :class:`mps_core.neighbours.BucketGrid`)."""
-        if not self.armed:
-            top = max_displacement(x, x_build, moving)
-            if 2.0 * top <= limit:
-                return False, 2.0 * top
-            self.armed = True
-        b = self.bound(x, x_build, moving, limit, grid)
-        return b > limit, b
+        """Let the cell arrays go (a rebuild: its own arrays need the memory)."""
+        self._buffers = ()
 
     def bound(self, x: np.ndarray, x_build: np.ndarray, moving: np.ndarray, limit: float,
               grid, rows: np.ndarray | None = None, comm=None,
@@ -250,53 +205,48 @@ class RelativeCheck:
         """B = min(2 max|Δ|, S), a bound on |Δ_i - Δ_j| for the pairs closer than the
         cell side (S is computed only where 2 max|Δ| > ``limit``, so "rebuild iff
         B > limit" is the decision), or inf where the bound does not hold (a position not
-        finite or outside the grid). ``rows`` (bool): the rows this rank owns (None: all);
-        ``comm``: collective over its ranks (every rank calls), which must give
-        ``displacement``, max|Δ| over every rank's moving rows (the absolute test's
-        number, already reduced)."""
+        finite or outside the grid). ``displacement``: max|Δ| over the ``moving`` rows of
+        every rank (the absolute test's number; None: computed here, serially). ``rows``
+        (bool): the rows this rank owns (None: all); ``comm``: collective over its ranks
+        (every rank calls)."""
         n, d = x.shape
         distributed = comm is not None and comm.Get_size() > 1
-        if distributed and displacement is None:
-            raise ValueError("a distributed bound needs the global displacement")
-        if displacement is not None and 2.0 * displacement <= limit:
+        if displacement is None:
+            if distributed:
+                raise ValueError("a distributed bound needs the global displacement")
+            displacement = max_displacement(x, x_build, moving)
+        if 2.0 * displacement <= limit:
             return 2.0 * displacement
         self.evaluations += 1
         x = np.ascontiguousarray(x, dtype=float)
         x_build = np.ascontiguousarray(x_build, dtype=float)
         masked = rows is not None
-        mask = rows if masked else _ALL
-        glo = np.asarray(grid.lo, dtype=float)[:d].copy()
+        mask = rows if masked else _ALL_ROWS
+        glo = np.asarray(grid.lo, dtype=float)[:d]
         inv = 1.0 / float(grid.side)
-        first = np.zeros(d, dtype=np.int64)
-        last = np.zeros(d, dtype=np.int64)
-        count = _cell_bounds(x, mask, masked, glo, inv,
-                             np.asarray(grid.shape, dtype=np.int64)[:d].copy(), first,
-                             last) if n else 0
-        ok, top = count >= 0, 0.0
+        low, high = np.empty(d), np.empty(d)
+        count = _bounds(x, low, high, mask, masked) if n else 0
+        ok = count >= 0
         if count > 0:
-            first -= 1  # the cells around the particles' cells
+            # the cells of the bounds (a cell coordinate never decreases with x), one more
+            # on each side; every position inside the grid (the domain box)
+            first = np.floor((low - glo) * inv).astype(np.int64)
+            last = np.floor((high - glo) * inv).astype(np.int64)
+            ok = bool(np.all(first >= 0) and np.all(last < np.asarray(grid.shape)[:d]))
+            first -= 1
             last += 1
             shape = last - first + 1
+        if ok and count > 0:
             lo_c, hi_c, lo_r, hi_r, lo_t, hi_t = self._cells(int(np.prod(shape)), d)
             lo_c.fill(np.inf)
             hi_c.fill(-np.inf)
-            ok, top = _cell_ranges(x, x_build, mask, masked, moving, glo, inv, first,
-                                   shape, lo_c, hi_c)
-        if not distributed:
-            if not ok:
-                return math.inf
-            if 2.0 * top <= limit:
-                return 2.0 * top
-        else:  # every rank exchanges; one that has no bound sends nothing, reports inf
-            from mps_core.parallel.comm import allreduce_max
-
-            top = displacement
-
-            live = ok and count > 0
-            self._exchange(comm, d, count if live else 0, first, last,
+            ok = _cell_ranges(x, x_build, mask, masked, glo, inv, first, shape, lo_c, hi_c)
+        live = ok and count > 0
+        if distributed:  # every rank exchanges; one without a bound sends nothing
+            self._exchange(comm, d, first if live else None, last if live else None,
                            lo_c if live else None, hi_c if live else None)
         spread = 0.0 if ok else math.inf
-        if ok and count > 0:
+        if live:
             src_lo, src_hi = lo_c, hi_c
             stride = 1
             for k in range(d - 1):
@@ -307,34 +257,41 @@ class RelativeCheck:
                 stride *= int(shape[k])
             spread = float(_largest_spread(lo_c, hi_c, src_lo, src_hi, stride,
                                            int(shape[d - 1])))
-        if distributed:
+        if distributed:  # and reports inf when it has none
+            from mps_core.parallel.comm import allreduce_max
+
             spread = float(allreduce_max(np.array([spread]), comm)[0])
-        return min(2.0 * top, spread)
+        elif not ok:
+            return math.inf
+        return min(2.0 * displacement, spread)
 
     @staticmethod
-    def _exchange(comm, d: int, count: int, first: np.ndarray, last: np.ndarray,
+    def _exchange(comm, d: int, first: np.ndarray | None, last: np.ndarray | None,
                   lo_c: np.ndarray | None, hi_c: np.ndarray | None) -> None:
-        """Send every other rank the ranges of this rank's occupied cells inside its window;
-        merge the ranges received into ``lo_c``/``hi_c`` (collective)."""
+        """Send every other rank whose window of cells overlaps this one's the ranges of
+        this rank's occupied cells inside it; merge the ranges received into
+        ``lo_c``/``hi_c`` (collective; None: this rank has no cells)."""
         from mps_core.parallel.buffers import alltoall_counts, alltoallv_rows
 
         size, rank = comm.Get_size(), comm.Get_rank()
         box = np.zeros(2 * d + 1, dtype=np.int64)
-        if count > 0:
+        if first is not None:
             box[0], box[1:d + 1], box[d + 1:] = 1, first, last
         boxes = np.empty((size, 2 * d + 1), dtype=np.int64)
         comm.Allgather(box, boxes)
         width = 3 * d  # cell coordinates (whole grid), then lo and hi
         counts = np.zeros(size, dtype=np.int64)
         parts = []
-        if count > 0:
+        if first is not None:
+            overlap = (boxes[:, 0] == 1) & np.all(boxes[:, 1:d + 1] <= last, axis=1) & \
+                np.all(boxes[:, d + 1:] >= first, axis=1)
+            overlap[rank] = False
             shape = last - first + 1
-            cells = np.flatnonzero(hi_c[:, 0] >= lo_c[:, 0])
-            coords = np.stack(np.unravel_index(cells, tuple(shape[::-1]))[::-1], axis=1)
-            coords += first
-            for q in range(size):
-                if q == rank or boxes[q, 0] == 0:
-                    continue
+            if overlap.any():
+                cells = np.flatnonzero(hi_c[:, 0] >= lo_c[:, 0])
+                coords = np.stack(np.unravel_index(cells, tuple(shape[::-1]))[::-1], axis=1)
+                coords += first
+            for q in np.flatnonzero(overlap):
                 inside = np.all((coords >= boxes[q, 1:d + 1]) &
                                 (coords <= boxes[q, d + 1:]), axis=1)
                 sel = cells[inside]
@@ -346,8 +303,7 @@ class RelativeCheck:
         recv_counts = alltoall_counts(comm, counts)
         got = alltoallv_rows(comm, np.ascontiguousarray(send).view(np.uint8), counts,
                              recv_counts, width * 8).view(np.float64).reshape(-1, width)
-        if count > 0 and got.shape[0]:
-            shape = last - first + 1
+        if first is not None and got.shape[0]:
             local = got[:, :d].astype(np.int64) - first
             flat = np.ravel_multi_index(tuple(local[:, ::-1].T), tuple(shape[::-1]))
             _merge_ranges(flat.astype(np.int64), np.ascontiguousarray(got[:, d:]), lo_c, hi_c)

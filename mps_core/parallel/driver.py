@@ -683,17 +683,12 @@ class ParallelSimulation(StepLoop):
         disp, hits = allreduce_max(np.array([disp, float(hits)]), self.comm)
         if forced or p.skin == 0.0 or carried:
             return forced, float(hits)
-        bound = 2.0 * disp
-        if bound > limit and p.rebuild_check == "relative":
-            # collective over the owned rows: the serial test's number (mps_core.skin)
-            t0 = _time.perf_counter()
-            pt = self.particles
-            bound = self._relative.bound(pt.x, pt.extra["x_build"], self._state.moving,
-                                         limit, self.grid, rows=self.dec.owned,
-                                         comm=self.comm, displacement=float(disp))
-            self._relative_s = _time.perf_counter() - t0
-        self._skin_carry = bound
-        return bound > limit, float(hits)
+        # the relative test is collective over the owned rows: the serial test's number
+        t0 = _time.perf_counter()
+        due = self._skin_decision(float(disp), self.grid, rows=self.dec.owned,
+                                  comm=self.comm)
+        self._relative_s = _time.perf_counter() - t0
+        return due, float(hits)
 
     def _carry_skin_bound(self, move: float) -> None:
         """The correction's largest move on this rank: reduced with the step's checks

@@ -43,13 +43,7 @@ G = 9.81
 RHO = 1000.0
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Small cases: one numba thread (parallel launches dominate them on a busy machine)."""
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 def settle(dim, l0, depth, width, t_settle, t_end, **kw):

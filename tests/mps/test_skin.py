@@ -19,13 +19,7 @@ from mps_core.particles import DUMMY
 from mps_core.simulation import Simulation
 from mps_core.skin import RelativeCheck
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 def _largest_relative_displacement(x, delta, re):

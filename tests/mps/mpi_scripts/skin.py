@@ -9,6 +9,7 @@ import numpy as np
 from _common import all_true, report, run_main, world
 
 from mps_core.neighbours import BucketGrid
+from mps_core.schemes.kernels import max_displacement
 from mps_core.skin import RelativeCheck
 
 
@@ -34,7 +35,7 @@ def main():
         x, b, moving, grid = case(dim, 7 + dim)
         n = x.shape[0]
         serial = RelativeCheck().bound(x, b, moving, 0.0, grid)
-        top = float(np.max(np.linalg.norm((x - b)[moving], axis=1)))
+        top = float(max_displacement(x, b, moving))  # the drivers' absolute test
         owners = {
             "x_slabs": np.minimum((x[:, 0] * size).astype(int), size - 1),
             "random": np.random.default_rng(3).integers(0, size, n),
