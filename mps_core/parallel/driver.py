@@ -155,6 +155,8 @@ class PairLoad:
     WINDOW = 20
     #: bounds of one measured scale
     CLIP = (0.5, 2.0)
+    #: cap of one step's seconds in a window, in units of the window's median step
+    SPIKE = 3.0
     #: integer resolution of the scaled loads
     UNIT = 64
 
@@ -173,11 +175,24 @@ class PairLoad:
             int(round(min(max(build_share, 0.0), 1.0) * ENTRY_BUILD))
         self.load = rows * per_entry + ROW_BASE  # a dummy's wall is carried, not scanned
 
+    @classmethod
+    def window_seconds(cls, steps: list[float]) -> float:
+        """This rank's kernel seconds over a calibration window from its steps' seconds,
+        each capped at ``SPIKE`` times their median: a list rebuild (about twice a step)
+        counts in full, a step that compiled a kernel (seconds, on the first steps of a
+        process or the first step down a new path) or that the machine stalled does not
+        swamp the window's measure."""
+        t = np.maximum(np.asarray(steps, dtype=np.float64), 0.0)
+        if t.size == 0:
+            return 0.0
+        return float(np.minimum(t, cls.SPIKE * np.median(t)).sum())
+
     def calibrate(self, busy_s: float) -> None:
         """Collective: the seconds this rank spent in the kernels since the last
-        calibration (the driver calls it at a rebuild at least ``WINDOW`` steps after the
-        last), against its model load: s_r <- (1 - a) s_r + a (t_r / m_r) / (sum t /
-        sum m) with a = SMOOTHING (one Allreduce of two numbers)."""
+        calibration (:meth:`window_seconds`; the driver calls it at a rebuild at least
+        ``WINDOW`` steps after the last), against its model load:
+        s_r <- (1 - a) s_r + a (t_r / m_r) / (sum t / sum m) with a = SMOOTHING (one
+        Allreduce of two numbers)."""
         model = float(self.load.sum()) if self.load is not None else 0.0
         unknown = float(model <= 0.0 or busy_s <= 0.0)  # no list yet, or timers were reset
         total = allreduce_sum(np.array([busy_s, model, unknown]), self.comm)
@@ -311,8 +326,8 @@ class ParallelSimulation(StepLoop):
             raise ValueError(f"halo_layers must be a positive integer, got {halo_layers!r}")
         self.halo_layers = int(halo_layers)
         self.cost = load_model(cost, self.comm)
-        self._busy_mark = 0.0  # kernel seconds at the last load calibration
-        self._busy_step = 0  # and its step
+        self._busy_steps: list[float] = []  # kernel seconds of each step since the last
+        # load calibration
         self._balance_check = False  # check the first partition on the first list's loads
         self._rebalance_now = False  # the load check asks the next rebuild to decompose
         self.decompositions = 0  # list rebuilds that decomposed afresh (the rest resort)
@@ -334,6 +349,17 @@ class ParallelSimulation(StepLoop):
         self._check(phase="initial state")
 
     # setup ------------------------------------------------------------------------------
+    def step(self, max_dt: float | None = None) -> float:
+        """Advance one step (collective); returns the dt taken. Books the step's kernel
+        seconds on this rank for the next load calibration."""
+        before = self._kernel_seconds()
+        dt = super().step(max_dt)
+        self._busy_steps.append(self._kernel_seconds() - before)
+        return dt
+
+    def _kernel_seconds(self) -> float:
+        return sum(self.timers[k] for k in KERNEL_PHASES)
+
     def _threads_per_rank(self) -> int:
         """``Params.threads = 0`` on several ranks: this rank's share of the cores it may
         use, split with the other ranks of its node (0, all cores, on one rank)."""
@@ -494,10 +520,9 @@ class ParallelSimulation(StepLoop):
             pt.extra["x_now"] = pt.x
             pt.x = np.ascontiguousarray(pt.extra["x_build"]).copy()
         if isinstance(self.cost, PairLoad) and self._distributed and \
-                self.step_count - self._busy_step >= PairLoad.WINDOW:
-            busy = sum(self.timers[k] for k in KERNEL_PHASES)
-            self.cost.calibrate(max(busy - self._busy_mark, 0.0))
-            self._busy_mark, self._busy_step = busy, self.step_count
+                len(self._busy_steps) >= PairLoad.WINDOW:
+            self.cost.calibrate(PairLoad.window_seconds(self._busy_steps))
+            self._busy_steps = []
             # the seed's trigger on measured loads: the most loaded rank over the mean by
             # the threshold decomposes now, not when particles next move the halo's margin
             # (a rank slower than the others for as long as a run would otherwise keep its
@@ -880,8 +905,7 @@ class ParallelSimulation(StepLoop):
         self._owned_idx = np.arange(self.particles.size)
         if isinstance(self.cost, PairLoad):
             self.cost.load = None  # rows of the old list: the first rebuild guesses
-        self._busy_mark = sum(self.timers[k] for k in KERNEL_PHASES)
-        self._busy_step = int(state["step"])
+        self._busy_steps = []
         self._repartitioned_at = -REPARTITION_COOLDOWN
         self._forced_at = -FORCED_CHECK_STEPS
         self.dec = self._new_decomposition()

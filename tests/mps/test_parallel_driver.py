@@ -310,6 +310,23 @@ def test_pair_load_scale_follows_the_measured_seconds_per_model_unit():
     assert model.scale == 1.0 and model.calibrations == 0
 
 
+def test_a_compiling_or_stalled_step_does_not_swamp_a_calibration_window():
+    """A window's seconds cap each step at SPIKE times the median: a rebuild step (twice
+    a step) counts in full, a step that compiled the kernels (seconds) counts as three
+    median steps; the CI run where the first window held the first step's compile time
+    measured a rank slowed fourfold at 1.08x the other."""
+    from mps_core.parallel.driver import PairLoad
+
+    steps = [0.01] * 16 + [0.02] * 4 + [4.0]
+    assert PairLoad.window_seconds(steps) == pytest.approx(0.16 + 0.08 + 0.03)
+    assert PairLoad.window_seconds([0.01] * 20) == pytest.approx(0.2)
+    assert PairLoad.window_seconds([]) == 0.0
+    slow = [4 * t for t in steps[:-1]] + [4.0]  # fourfold, and the same compile
+    # the ratio of the ranks is their speed ratio; uncapped, it would be 5.0 / 4.27
+    assert PairLoad.window_seconds(slow) / PairLoad.window_seconds(steps) == \
+        pytest.approx(4.0)
+
+
 def test_a_slow_ranks_delay_is_booked_as_collectives_not_as_the_waiting_ranks_kernels():
     ranks = run_mpi("waits", 2)["ranks"]
     waiting, slow = ranks
@@ -333,8 +350,9 @@ def test_a_rank_that_stays_slower_gets_less_work_before_particles_move_the_halo_
     fast, slow = end["owned"]
     scale_fast, scale_slow = result["scales"]
     assert scale_slow > 1.2 * scale_fast, result["scales"]
-    # measured 1.37-1.49 in eight runs, 1.15-1.37 in five with cold numba caches (the
-    # first calibrations then hold compile time); 1.006 without the trigger
+    # measured 2.4-2.6 in three runs, 3.1-3.5 with cold numba caches, 2.1-2.5 with two
+    # busy processes on the two cores (steps capped at 3 median steps in a window; 1.08
+    # in a CI run before the cap, whose first window held the compile time)
     assert fast > 1.1 * slow, end["owned"]
     assert sum(end["owned"]) == sum(start["owned"])
 
