@@ -19,8 +19,21 @@ machine gives R independent runs against one alone (where the ranks' speeds vary
 their own, a run that waits for its slowest rank at every exchange does no better; each
 copy is the whole case, twice a 2-rank share's memory), and
 ``efficiency_vs_concurrent_serial`` = sum of slowest-copy times / (R x sum of distributed
-block times) is the distributed run's own share of the loss. The per-rank phase timers of
-every run (warm-up included) come with the result.
+block times) is the distributed run's own share of the loss.
+
+``--tied`` (with ``--ceiling``) adds a fourth: the same serial copies, but every rank enters
+a ``Barrier`` after each phase of the step (viscosity, number density, pressure,
+gradient) and at the step's end, where the distributed step exchanges halos or reduces.
+Each copy does the same work, so what the tied block loses against the free one
+(``sync_ceiling`` = sum of slowest free copies / sum of tied blocks) is what this
+machine's independent fluctuations of the two cores cost a code that synchronises there,
+whatever its communication; ``efficiency_vs_tied_copies`` = sum of tied blocks / (R x sum
+of distributed blocks) is the loss that remains the code's own (halo packing, the
+decomposition, the reductions' latency, imbalance). A copy's phases are the whole case's,
+twice a 2-rank share's, so the ceiling is an estimate (shorter phases fluctuate more
+relative to their length). The free and tied blocks alternate on one copy, which steps on.
+
+The per-rank phase timers of every run cover the timed blocks (not the warm-up).
 
     mpiexec -n 2 python benchmarks/mps_scaling_alternate.py --blocks 20 --block 5
     (or without mpiexec: the script launches itself with the mpich wheel's mpiexec)
@@ -93,6 +106,31 @@ def worker(args: argparse.Namespace) -> dict | None:
         _idle_until_all(comm)
         return t
 
+    tied = [False]
+    if args.tied:
+        def synced(phase):
+            def at_sync_point(*a, **kw):
+                out = phase(*a, **kw)
+                if tied[0]:
+                    comm.Barrier()
+                return out
+            return at_sync_point
+
+        for name in ("viscosity_and_gravity", "number_density", "pressure",
+                     "pressure_gradient"):
+            setattr(twin.scheme, name, synced(getattr(twin.scheme, name)))
+
+    def tied_block(steps: int) -> float:
+        tied[0] = True
+        comm.Barrier()
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            twin.step()
+            comm.Barrier()
+        t = time.perf_counter() - t0
+        tied[0] = False
+        return t
+
     def parallel_block(steps: int) -> float:
         comm.Barrier()
         t0 = time.perf_counter()
@@ -105,12 +143,17 @@ def worker(args: argparse.Namespace) -> dict | None:
     parallel_block(args.warmup)
     if twin is not None:
         ceiling_block(args.warmup)
-    ts, tp, tc = [], [], []
+    for sim in (serial, par, twin):  # the timers of the timed blocks only
+        if sim is not None:
+            sim.timers = dict.fromkeys(sim.timers, 0.0)
+    ts, tp, tc, tt = [], [], [], []
     for _ in range(args.blocks):
         ts.append(serial_block(args.block))
         tp.append(parallel_block(args.block))
         if twin is not None:
             tc.append(comm.gather(ceiling_block(args.block), root=0))
+        if args.tied:
+            tt.append(tied_block(args.block))
     summary = par.summary()  # collective
     par_timers = comm.gather(dict(par.timers), root=0)
     twin_timers = comm.gather(dict(twin.timers) if twin is not None else None, root=0)
@@ -126,8 +169,14 @@ def worker(args: argparse.Namespace) -> dict | None:
                    "ceiling_s_per_step": float(slowest.sum() / (args.blocks * args.block)),
                    "concurrency": float(ts.sum() / slowest.sum()),
                    "efficiency_vs_concurrent_serial": float(slowest.sum() / (size * tp.sum())),
-                   "same_time_twin": bool(twin.time == par.time),
                    "ceiling_timers_s_per_rank": twin_timers}
+        if args.tied:
+            tt = np.array(tt)  # every rank leaves the block at its last Barrier together
+            ceiling.update({"tied_s_per_step": float(tt.sum() / (args.blocks * args.block)),
+                            "sync_ceiling": float(slowest.sum() / tt.sum()),
+                            "efficiency_vs_tied_copies": float(tt.sum() / (size * tp.sum()))})
+        else:
+            ceiling["same_time_twin"] = bool(twin.time == par.time)
     return {"particles": n, "ranks": size, "scheme": args.scheme, "rebuild": args.rebuild,
             "warmup": args.warmup, "blocks": args.blocks, "block_steps": args.block,
             "serial_s_per_step": float(ts.sum() / (args.blocks * args.block)),
@@ -196,9 +245,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ceiling", action="store_true",
                    help="also alternate blocks in which every rank steps its own serial copy "
                         "of the case at once (what the machine gives independent runs)")
+    p.add_argument("--tied", action="store_true",
+                   help="with --ceiling: also blocks of the serial copies synchronised at "
+                        "the distributed step's points (the machine's ceiling for a code "
+                        "that synchronises there)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    if args.tied and not args.ceiling:
+        p.error("--tied needs --ceiling (the free copies it is compared with)")
     result = worker_or_launch(worker, args, argv, Path(__file__))
     if result is None:
         return 0 if args.worker else 1
@@ -213,6 +268,8 @@ def main(argv: list[str] | None = None) -> int:
           f" quartiles {q[0]:.3f}-{q[1]:.3f})"
           + (f"; concurrency {result['concurrency']:.3f}, against the concurrent serial runs "
              f"{result['efficiency_vs_concurrent_serial']:.3f}" if args.ceiling else "")
+          + (f"; synchronised copies {result['sync_ceiling']:.3f} of the free ones, "
+             f"against them {result['efficiency_vs_tied_copies']:.3f}" if args.tied else "")
           + f" -> {args.out}", file=sys.stderr)
     return 0
 
