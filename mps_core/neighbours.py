@@ -14,6 +14,7 @@ a skin so that one list serves the three passes of a step.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -345,7 +346,7 @@ def _slab_gap(v, lo, side, c):
 
 @njit(**FAST_INLINE)
 def _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2, trim, slabs, fill,
-              scratch, d):
+              branchless, scratch, d):
     """Neighbours of bucket-sorted particle i: their number and, with ``fill``, their rows
     in ``scratch[:m]`` (grown when needed; returned with the count).
 
@@ -356,11 +357,11 @@ def _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2, trim, slabs,
     :func:`slab_counter`) a run is cut, by two lookups, to the slabs that meet
     |x_j - x_i| <= h, the half chord of the search sphere over the row's (y, z) slab,
     h² = R² - gap_y² - gap_z²: a row the sphere misses is skipped, and about 40 % of the
-    candidates go (re = 2.1 l0). The count is branch-free; the fill stores the hits behind
-    a branch (a run's hits come in clusters, which predict well: 1.2x faster than storing
-    every candidate and advancing past the hits). ``shape`` and ``off``: the grid's
-    (a window's buckets and its first bucket in the whole grid, which the slab geometry
-    is computed in)."""
+    candidates go (re = 2.1 l0). The count is branch-free. The fill stores the hits behind
+    a branch, or with ``branchless`` stores every candidate and advances past the hits
+    (the same list; see :class:`FillChoice` for which is faster where). ``shape`` and
+    ``off``: the grid's (a window's buckets and its first bucket in the whole grid,
+    which the slab geometry is computed in)."""
     rz = 1 if d == 3 else 0
     per_slab = SLABS / side
     nkeys = shape[0] * SLABS
@@ -394,10 +395,15 @@ def _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2, trim, slabs,
                     grown = np.empty(2 * (m + e - a), dtype=np.int32)
                     grown[:m] = scratch[:m]
                     scratch = grown
-                for j in range(a, e):  # a branch: the hits of a sorted run cluster
-                    if (dist2_from(x, j, c0, c1, c2, d) < radius2) & (j != i):
+                if branchless:
+                    for j in range(a, e):
                         scratch[m] = j
-                        m += 1
+                        m += (dist2_from(x, j, c0, c1, c2, d) < radius2) & (j != i)
+                else:
+                    for j in range(a, e):
+                        if (dist2_from(x, j, c0, c1, c2, d) < radius2) & (j != i):
+                            scratch[m] = j
+                            m += 1
             else:
                 hits = 0
                 for j in range(a, e):
@@ -408,7 +414,7 @@ def _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2, trim, slabs,
 
 @njit(**FAST)
 def _scan_direct(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs, rows,
-                 start, index, fill, dims):
+                 branchless, start, index, fill, dims):
     """Count (fill=False: ``start[i + 1]``) or write (fill=True: at ``start[i]``) the
     neighbours of bucket-sorted particles (:func:`_scan_row`), in blocks of particles
     that share a scratch buffer. ``rows`` (empty: every row) masks the rows to list; the
@@ -422,7 +428,7 @@ def _scan_direct(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs,
             if rows.size and not rows[i]:
                 continue  # start[i + 1] stays 0
             m, scratch = _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2,
-                                   trim, slabs, fill, scratch, d)
+                                   trim, slabs, fill, branchless, scratch, d)
             if fill:
                 s0 = start[i]
                 for q in range(m):
@@ -432,8 +438,8 @@ def _scan_direct(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs,
 
 
 @njit(**FAST)
-def _scan_chunk(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs, rows, i0,
-                i1, cap, buf, counts, dims):
+def _scan_chunk(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs, rows,
+                branchless, i0, i1, cap, buf, counts, dims):
     """One pass over the rows i0 .. i1 - 1: the neighbours of row i in
     ``buf[(i - i0) cap:]`` (the first ``cap`` of them) and their number in
     ``counts[i - i0]`` (a count above ``cap``: the row is written later, at its place)."""
@@ -446,7 +452,7 @@ def _scan_chunk(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs, 
                 counts[i - i0] = 0
                 continue
             m, scratch = _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2,
-                                   trim, slabs, True, scratch, d)
+                                   trim, slabs, True, branchless, scratch, d)
             counts[i - i0] = m
             base = (i - i0) * cap
             for q in range(min(m, cap)):
@@ -675,6 +681,40 @@ def _longest_row(start):
     return top
 
 
+class FillChoice:
+    """Which fill loop the list builds use. Storing the hits behind a branch is faster
+    where the rows' hit patterns repeat from particle to particle, as on a lattice, and
+    the branch predictor learns them: 413 against 504 ns per particle for the branch-free
+    store at the collapse start of the 56 k dam break. In a developed flow the patterns are
+    random and the branch mispredicts: 853 against 524 at t = 0.3 s of the same run (one
+    thread, the scans alone, alternated in one process, session 11). Both give the same
+    list. A build uses the loop that was faster per row at its last timing, and the other
+    again every ``RETRY`` builds, so the choice follows the flow (results do not depend
+    on it)."""
+
+    #: every RETRY-th build times the other loop again
+    RETRY = 8
+
+    def __init__(self) -> None:
+        self.seconds_per_row: dict[bool, float | None] = {False: None, True: None}
+        self.builds = 0
+
+    def pick(self) -> bool:
+        """True: the branch-free fill for the next build."""
+        self.builds += 1
+        if self.seconds_per_row[False] is None:
+            return False
+        if self.seconds_per_row[True] is None:
+            return True
+        faster = self.seconds_per_row[True] < self.seconds_per_row[False]
+        return (not faster) if self.builds % self.RETRY == 0 else faster
+
+    def record(self, branchless: bool, seconds: float, rows: int) -> None:
+        """The build with that loop took ``seconds`` for ``rows`` rows."""
+        if rows > 0:
+            self.seconds_per_row[bool(branchless)] = seconds / rows
+
+
 #: entries of the one-pass build's chunk buffer (4 MiB of int32: it stays in cache)
 CHUNK_ENTRIES = 1 << 20
 #: row capacity of that buffer above the longest row of the last list
@@ -684,16 +724,29 @@ ROW_MARGIN = 16
 def build_direct(x: np.ndarray, grid: BucketGrid, radius: float,
                  bucket: np.ndarray, counter: np.ndarray, trim: bool = False,
                  reuse: NeighbourList | None = None,
-                 rows: np.ndarray | None = None) -> NeighbourList:
+                 rows: np.ndarray | None = None,
+                 fill: FillChoice | None = None) -> NeighbourList:
     """Neighbour list of bucket-sorted particles (``counter`` from :func:`counting_sort`;
     ``trim=True`` when the particles are also sorted by x within each bucket, as
     :func:`bucket_order` sorts them: the same list, from fewer candidates). ``reuse``: a
     list no longer needed whose arrays are written over when large enough (no fresh pages
     to fault in, no freed block left in the heap); its longest row also sizes the one-pass
     build (:func:`_build_one_pass`). ``rows`` (boolean, optional): list only these rows,
-    the others are empty (a rank's owned rows among its ghosts)."""
+    the others are empty (a rank's owned rows among its ghosts). ``fill``: the
+    :class:`FillChoice` that picks the fill loop and is told the scan's time (default:
+    the branch)."""
     n = x.shape[0]
     rows = _row_mask(rows, n)
+    branchless = fill.pick() if fill is not None else False
+    t0 = time.perf_counter()
+    nl = _build_direct(x, grid, radius, bucket, counter, trim, reuse, rows, branchless)
+    if fill is not None:
+        fill.record(branchless, time.perf_counter() - t0, n)
+    return nl
+
+
+def _build_direct(x, grid, radius, bucket, counter, trim, reuse, rows, branchless):
+    n = x.shape[0]
     if reuse is not None and reuse.start.size == n + 1:
         start = reuse.start
         start[:] = 0
@@ -716,7 +769,7 @@ def build_direct(x: np.ndarray, grid: BucketGrid, radius: float,
         del keys
     off = np.asarray(grid.offset, dtype=np.int64)
     args = (x, bucket, counter, grid.shape, off, lo, float(grid.side), radius * radius,
-            trim, slabs, rows)
+            trim, slabs, rows, bool(branchless))
     if reuse is not None and reuse.max_row > 0 and n > 0:
         return _build_one_pass(args, n, start, reuse, radius, d)
     _scan_direct(*args, start, np.zeros(0, dtype=np.int32), False, d)
@@ -762,7 +815,7 @@ def _build_one_pass(args, n, start, reuse, radius, d) -> NeighbourList:
     if long_rows:
         mask = np.zeros(n, dtype=np.bool_)
         mask[np.concatenate(long_rows)] = True
-        _scan_direct(*args[:-1], mask, start, storage, True, d)
+        _scan_direct(*args[:-2], mask, args[-1], start, storage, True, d)
     return NeighbourList(start=start, index=storage[:total], radius=radius, storage=storage,
                          max_row=longest)
 
@@ -815,6 +868,7 @@ class NeighbourSearch:
         self.outside = 0
         self._spare: NeighbourList | None = None  # the last list, rewritten by the next
         self.carried: np.ndarray | None = None  #: the ``carry`` array of the last update
+        self.fill = FillChoice()  #: the fill loop of the direct builds
 
     def nearest(self, particles, source_kind: int, target_kind: int) -> np.ndarray:
         """The nearest ``target_kind`` particle in the list radius of every
@@ -868,7 +922,8 @@ class NeighbourSearch:
             self.counter = counter
             rows = None if skip_kind is None else particles.kind != skip_kind  # new order
             return build_direct(x, self.window, self.radius, self.bucket, counter,
-                                trim=self.outside == 0, reuse=spare, rows=rows)
+                                trim=self.outside == 0, reuse=spare, rows=rows,
+                                fill=self.fill)
         self.window = self.grid
         self.outside = int(bucket_of(x, self.grid.lo, self.grid.side, self.grid.shape, bucket))
         rows = None if skip_kind is None else particles.kind != skip_kind

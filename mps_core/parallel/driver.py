@@ -54,6 +54,7 @@ from mps_core import jit
 from mps_core.collision import mark_readers
 from mps_core.neighbours import (
     BucketGrid,
+    FillChoice,
     NeighbourList,
     build_direct,
     build_indirect,
@@ -320,6 +321,7 @@ class ParallelSimulation(StepLoop):
         self._track_build = params.rebuild == "auto" or params.skin > 0.0
         self._relative = RelativeCheck()  # rebuild_check = "relative"
         self._relative_s = 0.0
+        self._fill = FillChoice()  # the list builds' fill loop
         self._move_local = -1.0  # the correction's largest move, until _check reduces it
         self.method, self.threshold = method, float(threshold)
         if int(halo_layers) != halo_layers or halo_layers < 1:
@@ -570,7 +572,8 @@ class ParallelSimulation(StepLoop):
             # over the window of the rank's buckets (Decomposition.window)
             nl = build_direct(pt.x, self.dec.window, p.list_radius, self.dec.window_bucket,
                               self.dec.counter, trim=self.dec.outside == 0,
-                              rows=owned & (pt.kind != DUMMY), reuse=spare)
+                              rows=owned & (pt.kind != DUMMY), reuse=spare,
+                              fill=self._fill)
         else:
             nl = build_indirect(pt.x, self.dec.window, p.list_radius, self.dec.window_bucket,
                                 rows=owned & (pt.kind != DUMMY))

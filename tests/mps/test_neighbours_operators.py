@@ -99,6 +99,72 @@ def test_one_pass_build_gives_the_two_pass_list_entry_for_entry(dim, longest):
     assert np.all(np.diff(two.start)[~rows] == 0)
 
 
+class _Forced:
+    """A FillChoice that always picks one loop (and records nothing)."""
+
+    def __init__(self, branchless):
+        self.branchless = branchless
+
+    def pick(self):
+        return self.branchless
+
+    def record(self, *args):
+        pass
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("trim", [True, False])
+@pytest.mark.parametrize("longest", [None, 4])
+def test_branch_free_fill_gives_the_branch_fills_list_entry_for_entry(dim, trim, longest):
+    """The fill that stores every candidate and advances past the hits lists what the
+    fill behind a branch lists, in the same order: two-pass and one-pass builds (rows
+    outgrowing the chunk's capacity included), masked rows, trimmed and whole runs, on
+    a jittered lattice and on random points."""
+    import mps_core.neighbours as nb
+
+    rng = np.random.default_rng(11 + dim)
+    for x in (_lattice(dim, 60 if dim == 2 else 16, 0.01, jitter=0.3, seed=dim),
+              rng.uniform(0.0, 0.6 if dim == 2 else 0.16, (3600 if dim == 2 else 4096, dim))):
+        p = Particles.from_positions(x)
+        radius = 0.0231
+        search = NeighbourSearch(x.min(0), x.max(0), radius)
+        search.update(p)
+        rows = rng.uniform(size=p.size) < 0.9
+        args = (p.x, search.window, radius, search.bucket, search.counter)
+        lists = {}
+        for branchless in (False, True):
+            two = nb.build_direct(*args, trim=trim, rows=rows, fill=_Forced(branchless))
+            old = nb.NeighbourList(two.start.copy(), two.index.copy(), radius,
+                                   max_row=-1 if longest is None else longest)
+            one = nb.build_direct(*args, trim=trim, rows=rows, reuse=old,
+                                  fill=_Forced(branchless))
+            lists[branchless] = (two, one)
+        for a, b in zip(lists[False], lists[True], strict=True):
+            assert a.pairs > 0
+            assert np.array_equal(a.start, b.start) and np.array_equal(a.index, b.index)
+
+
+def test_fill_choice_keeps_the_faster_loop_and_times_the_other_every_retry_builds():
+    from mps_core.neighbours import FillChoice
+
+    choice = FillChoice()
+    picks = []
+    for _ in range(3 * FillChoice.RETRY):
+        branchless = choice.pick()
+        picks.append(branchless)
+        # the branch-free loop is the faster here: 5 against 8 s per 10 rows
+        choice.record(branchless, 5.0 if branchless else 8.0, 10)
+    assert picks[0] is False and picks[1] is True  # each loop timed once first
+    retries = [k for k in range(2, len(picks)) if not picks[k]]
+    assert retries == [k - 1 for k in range(FillChoice.RETRY, len(picks) + 1,
+                                            FillChoice.RETRY)]
+    assert choice.seconds_per_row == {False: 0.8, True: 0.5}
+    choice.record(True, 9.0, 10)  # the flow changed: the branch is faster now
+    assert choice.pick() is False
+    choice.record(True, 1.0, 0)  # an empty build tells nothing
+    assert choice.seconds_per_row[True] == 0.9
+
+
 def test_counting_sort_gives_the_seed_counter_array():
     # the seed's example: buckets 0..3 holding 2, 1, 0, 3 particles
     bucket = np.array([3, 0, 1, 3, 0, 3])

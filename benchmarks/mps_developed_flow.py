@@ -1,0 +1,174 @@
+"""E-MPS 3D dam break: the step of the developed flow measured, not modelled (issue: the
+MPS engine; DESIGN.md section 7).
+
+``mps_throughput.py`` times the first steps of the collapse, where the fast set-up's list
+is not rebuilt, and models the developed flow by adding a rebuild per measured rebuild
+interval. Here the same case (``mps_throughput._dambreak``'s tank, fast set-up) runs at
+``--resolution`` to ``--t-developed`` (0.3 s: the surge front on its way to the far wall,
+top speed near 2 sqrt(g 2a)); the states at step ``--warmup`` (the collapse start) and at
+``--t-developed`` are kept in memory, and blocks of ``--block`` steps from each alternate,
+``--blocks`` times. A block restores its state (the lists rebuilt at the stored build
+positions, as a restart does), so every block from one state steps the same particles
+through the same rebuilds, which are timed with it. Reported per state: ns per
+particle-step in all and by phase, rebuilds per step, list entries per particle, and the
+ratio developed / collapse start, which carries the collapse-start figures of the larger
+``mps_throughput.py`` run over to its developed flow. ``--fills auto,branch,branchless``
+alternates runs whose list builds use the fill choice, or always one fill loop
+(``mps_core.neighbours.FillChoice``), from both states.
+
+    python benchmarks/mps_developed_flow.py --resolution 40 --blocks 10 \\
+        --out benchmarks/results/mps_developed_flow.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import datetime
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+
+def _case(resolution: int, relative: bool):
+    from mps_throughput import FAST_SKIN
+
+    from mps_core.geometry import dam_break
+    from mps_core.params import Params, sound_speed_for_depth
+
+    a = 1.0
+    l0 = a / resolution
+    kw = dict(rebuild_check="relative") if relative else {}
+    params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2 * a), re_factor=2.1,
+                    rebuild="auto", skin=FAST_SKIN, threads=1, **kw)
+    return dam_break(a, l0, params.re_max, dim=3, tank_length=2 * a, breadth=a), params
+
+
+class _Forced:
+    """A fill choice that always takes one loop (``mps_core.neighbours.FillChoice``)."""
+
+    def __init__(self, branchless: bool) -> None:
+        self.branchless = branchless
+
+    def pick(self) -> bool:
+        return self.branchless
+
+    def record(self, *args) -> None:
+        pass
+
+
+def measure(args: argparse.Namespace) -> dict:
+    import numba
+
+    from mps_core.simulation import Simulation
+
+    numba.set_num_threads(1)
+    sim = Simulation(*_case(args.resolution, args.relative))
+    n = sim.particles.size
+    states = {}
+    t0 = time.perf_counter()
+    for _ in range(args.warmup):
+        sim.step()
+    states["collapse_start"] = copy.deepcopy(sim.state_dict())
+    while sim.time < args.t_developed:
+        sim.step()
+    states["developed"] = copy.deepcopy(sim.state_dict())
+    run_s = time.perf_counter() - t0
+    developed_step = sim.step_count
+    # one run per state and fill loop, each with its own search (and fill choice)
+    runs = {}
+    for name in states:
+        for fill in args.fills.split(","):
+            run = Simulation(*_case(args.resolution, args.relative))
+            if fill != "auto":
+                run.search.fill = _Forced(fill == "branchless")
+            runs[name if fill == "auto" else f"{name}_{fill}"] = (run, states[name])
+    del sim
+    out = {name: dict(wall_s=0.0, steps=0, rebuilds=0, timers={}, entries=[])
+           for name in runs}
+    for _ in range(args.blocks):
+        for name, (sim, state) in runs.items():
+            sim.load_state_dict(copy.deepcopy(state))
+            sim.timers = dict.fromkeys(sim.timers, 0.0)
+            rebuilds0 = sim.rebuilds
+            t1 = time.perf_counter()
+            for _ in range(args.block):
+                sim.step()
+            rec = out[name]
+            rec["wall_s"] += time.perf_counter() - t1
+            rec["steps"] += args.block
+            rec["rebuilds"] += sim.rebuilds - rebuilds0
+            for k, v in sim.timers.items():
+                rec["timers"][k] = rec["timers"].get(k, 0.0) + v
+            rec["entries"].append(float(sim._state.start[-1]) / n)
+    for rec in out.values():
+        steps = rec["steps"]
+        rec["ns_per_particle_step"] = 1e9 * rec["wall_s"] / (steps * n)
+        rec["ns_per_particle_step_by_phase"] = {k: 1e9 * v / (steps * n)
+                                                for k, v in rec.pop("timers").items()}
+        rec["particle_steps_per_s_per_core"] = steps * n / rec["wall_s"]
+        rec["rebuilds_per_step"] = rec["rebuilds"] / steps
+        rec["list_entries_per_particle"] = float(np.mean(rec.pop("entries")))
+    first = args.fills.split(",")[0]
+    key = "" if first == "auto" else f"_{first}"
+    dev, start = out["developed" + key], out["collapse_start" + key]
+    return dict(particles=n, resolution=args.resolution, l0=sim.params.l0,
+                rebuild_check=sim.params.rebuild_check, warmup_steps=args.warmup,
+                t_developed=args.t_developed, developed_step=developed_step,
+                run_to_developed_s=run_s, blocks=args.blocks, block_steps=args.block,
+                states=out,
+                developed_over_collapse_start=dev["ns_per_particle_step"]
+                / start["ns_per_particle_step"])
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--resolution", type=int, default=40, help="a / l0 (80: 1.16 M)")
+    p.add_argument("--warmup", type=int, default=5, help="steps to the collapse-start state")
+    p.add_argument("--t-developed", type=float, default=0.3, help="s, the developed state")
+    p.add_argument("--blocks", type=int, default=10)
+    p.add_argument("--block", type=int, default=20, help="steps per block")
+    p.add_argument("--relative", action="store_true", help="rebuild_check = relative")
+    p.add_argument("--fills", default="auto",
+                   help="list fill loops to alternate: auto (the FillChoice), branch, "
+                        "branchless (comma-separated; the first is the headline)")
+    p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results"
+                   / "mps_developed_flow.json")
+    args = p.parse_args(argv)
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    started = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+    result = measure(args)
+    result.update(started=started, machine={"node": platform.node(), "cpus": os.cpu_count(),
+                                            "python": platform.python_version()},
+                  load_average_1min_after=os.getloadavg()[0],
+                  command=" ".join(["python", "benchmarks/mps_developed_flow.py",
+                                    *(argv if argv is not None else sys.argv[1:])]))
+    from swe_stage.atomic import write_json_atomic
+
+    write_json_atomic(args.out, result)
+    for name, rec in result["states"].items():
+        print(f"  {name}: {rec['particle_steps_per_s_per_core'] / 1e6:.3f} M "
+              f"particle-steps/s/core, {rec['rebuilds_per_step']:.3f} rebuilds per step",
+              file=sys.stderr)
+    first = args.fills.split(",")[0]
+    key = "" if first == "auto" else f"_{first}"
+    s, d = result["states"]["collapse_start" + key], result["states"]["developed" + key]
+    print(f"mps_developed_flow: {result['particles']} particles, collapse start "
+          f"{s['particle_steps_per_s_per_core'] / 1e6:.3f} M particle-steps/s/core "
+          f"({s['rebuilds_per_step']:.3f} rebuilds per step), developed "
+          f"{d['particle_steps_per_s_per_core'] / 1e6:.3f} M "
+          f"({d['rebuilds_per_step']:.3f}); developed / start "
+          f"{result['developed_over_collapse_start']:.3f} -> {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
