@@ -20,7 +20,9 @@ Cases
   end) once per ``rebuild_interval`` steps, the interval of the developed flow measured
   on a coarse run of the same case (``rebuild_interval`` in the JSON; for ``relative``
   ``rebuild_interval_relative``, which also counts the relative tests per step, each
-  charged at its cost timed at the end).
+  charged at its cost timed at the end). That rebuild is timed on the collapse-start
+  state; ``mps_developed_flow.py`` measures steps of the developed flow itself, rebuilds
+  included.
 * ``seed_table``: the seed's CPU comparison: 51^3 = 132,651 particles on the lattice of
   the unit cube, re = 4.1 l0, particle order shuffled at random, 100 E-MPS steps, the
   list rebuilt every step; "standard MPS" (original MPS operators) and "high-order MPS"

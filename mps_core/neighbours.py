@@ -690,7 +690,8 @@ class FillChoice:
     thread, the scans alone, alternated in one process, session 11). Both give the same
     list. A build uses the loop that was faster per row at its last timing, and the other
     again every ``RETRY`` builds, so the choice follows the flow (results do not depend
-    on it)."""
+    on it). Only one-pass builds are timed (:func:`build_direct` with a list to reuse: a
+    run's rebuilds); a first build or a restart's counts and fills twice."""
 
     #: every RETRY-th build times the other loop again
     RETRY = 8
@@ -740,9 +741,14 @@ def build_direct(x: np.ndarray, grid: BucketGrid, radius: float,
     branchless = fill.pick() if fill is not None else False
     t0 = time.perf_counter()
     nl = _build_direct(x, grid, radius, bucket, counter, trim, reuse, rows, branchless)
-    if fill is not None:
-        fill.record(branchless, time.perf_counter() - t0, n)
+    if fill is not None and _one_pass(reuse, n):  # a count and a fill take about twice
+        fill.record(branchless, time.perf_counter() - t0, n)  # as long: not compared
     return nl
+
+
+def _one_pass(reuse: NeighbourList | None, n: int) -> bool:
+    """Whether a build over n particles that reuses ``reuse`` scans once."""
+    return reuse is not None and reuse.max_row > 0 and n > 0
 
 
 def _build_direct(x, grid, radius, bucket, counter, trim, reuse, rows, branchless):
@@ -770,7 +776,7 @@ def _build_direct(x, grid, radius, bucket, counter, trim, reuse, rows, branchles
     off = np.asarray(grid.offset, dtype=np.int64)
     args = (x, bucket, counter, grid.shape, off, lo, float(grid.side), radius * radius,
             trim, slabs, rows, bool(branchless))
-    if reuse is not None and reuse.max_row > 0 and n > 0:
+    if _one_pass(reuse, n):
         return _build_one_pass(args, n, start, reuse, radius, d)
     _scan_direct(*args, start, np.zeros(0, dtype=np.int32), False, d)
     np.cumsum(start, out=start)

@@ -104,12 +104,13 @@ class _Forced:
 
     def __init__(self, branchless):
         self.branchless = branchless
+        self.recorded = 0
 
     def pick(self):
         return self.branchless
 
     def record(self, *args):
-        pass
+        self.recorded += 1
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -133,11 +134,13 @@ def test_branch_free_fill_gives_the_branch_fills_list_entry_for_entry(dim, trim,
         args = (p.x, search.window, radius, search.bucket, search.counter)
         lists = {}
         for branchless in (False, True):
-            two = nb.build_direct(*args, trim=trim, rows=rows, fill=_Forced(branchless))
+            choice = _Forced(branchless)
+            two = nb.build_direct(*args, trim=trim, rows=rows, fill=choice)
+            assert choice.recorded == 0  # a count and a fill: not timed against a scan
             old = nb.NeighbourList(two.start.copy(), two.index.copy(), radius,
                                    max_row=-1 if longest is None else longest)
-            one = nb.build_direct(*args, trim=trim, rows=rows, reuse=old,
-                                  fill=_Forced(branchless))
+            one = nb.build_direct(*args, trim=trim, rows=rows, reuse=old, fill=choice)
+            assert choice.recorded == 1
             lists[branchless] = (two, one)
         for a, b in zip(lists[False], lists[True], strict=True):
             assert a.pairs > 0
