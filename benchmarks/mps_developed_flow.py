@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
-def _case(resolution: int, relative: bool):
+def _case(resolution: int, relative: bool, threads: int = 1):
     from mps_throughput import FAST_SKIN
 
     from mps_core.geometry import dam_break
@@ -48,7 +48,7 @@ def _case(resolution: int, relative: bool):
     l0 = a / resolution
     kw = dict(rebuild_check="relative") if relative else {}
     params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2 * a), re_factor=2.1,
-                    rebuild="auto", skin=FAST_SKIN, threads=1, **kw)
+                    rebuild="auto", skin=FAST_SKIN, threads=threads, **kw)
     return dam_break(a, l0, params.re_max, dim=3, tank_length=2 * a, breadth=a), params
 
 
@@ -70,8 +70,9 @@ def measure(args: argparse.Namespace) -> dict:
 
     from mps_core.simulation import Simulation
 
-    numba.set_num_threads(1)
-    sim = Simulation(*_case(args.resolution, args.relative))
+    # the run to the developed state on --run-threads (the kernels gather: the same
+    # particles on any thread count), the timed blocks on one
+    sim = Simulation(*_case(args.resolution, args.relative, args.run_threads))
     n = sim.particles.size
     states = {}
     t0 = time.perf_counter()
@@ -83,6 +84,7 @@ def measure(args: argparse.Namespace) -> dict:
     states["developed"] = copy.deepcopy(sim.state_dict())
     run_s = time.perf_counter() - t0
     developed_step = sim.step_count
+    numba.set_num_threads(1)
     # one run per state and fill loop, each with its own search (and fill choice)
     runs = {}
     for name in states:
@@ -123,7 +125,8 @@ def measure(args: argparse.Namespace) -> dict:
     return dict(particles=n, resolution=args.resolution, l0=sim.params.l0,
                 rebuild_check=sim.params.rebuild_check, warmup_steps=args.warmup,
                 t_developed=args.t_developed, developed_step=developed_step,
-                run_to_developed_s=run_s, blocks=args.blocks, block_steps=args.block,
+                run_to_developed_s=run_s, run_threads=args.run_threads,
+                timed_threads=numba.get_num_threads(), blocks=args.blocks, block_steps=args.block,
                 states=out,
                 developed_over_collapse_start=dev["ns_per_particle_step"]
                 / start["ns_per_particle_step"])
@@ -137,6 +140,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--blocks", type=int, default=10)
     p.add_argument("--block", type=int, default=20, help="steps per block")
     p.add_argument("--relative", action="store_true", help="rebuild_check = relative")
+    p.add_argument("--run-threads", type=int, default=1,
+                   help="numba threads of the run to the developed state (the timed blocks "
+                        "use one; start with NUMBA_NUM_THREADS at least this)")
     p.add_argument("--fills", default="auto",
                    help="list fill loops to alternate: auto (the FillChoice), branch, "
                         "branchless (comma-separated; the first is the headline)")
