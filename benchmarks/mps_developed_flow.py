@@ -3,7 +3,7 @@ MPS engine; DESIGN.md section 7).
 
 ``mps_throughput.py`` times the first steps of the collapse, where the fast set-up's list
 is not rebuilt, and models the developed flow by adding a rebuild per measured rebuild
-interval. Here the same case (``mps_throughput._dambreak``'s tank, fast set-up) runs at
+interval. Here the same case (``mps_throughput.dambreak_case``, fast set-up) runs at
 ``--resolution`` to ``--t-developed`` (0.3 s: the surge front on its way to the far wall,
 top speed near 2 sqrt(g 2a)); the states at step ``--warmup`` (the collapse start) and at
 ``--t-developed`` are kept in memory, and blocks of ``--block`` steps from each alternate,
@@ -38,41 +38,18 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
-def _case(resolution: int, relative: bool, threads: int = 1):
-    from mps_throughput import FAST_SKIN
-
-    from mps_core.geometry import dam_break
-    from mps_core.params import Params, sound_speed_for_depth
-
-    a = 1.0
-    l0 = a / resolution
-    kw = dict(rebuild_check="relative") if relative else {}
-    params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2 * a), re_factor=2.1,
-                    rebuild="auto", skin=FAST_SKIN, threads=threads, **kw)
-    return dam_break(a, l0, params.re_max, dim=3, tank_length=2 * a, breadth=a), params
-
-
-class _Forced:
-    """A fill choice that always takes one loop (``mps_core.neighbours.FillChoice``)."""
-
-    def __init__(self, branchless: bool) -> None:
-        self.branchless = branchless
-
-    def pick(self) -> bool:
-        return self.branchless
-
-    def record(self, *args) -> None:
-        pass
-
-
 def measure(args: argparse.Namespace) -> dict:
     import numba
+    from mps_throughput import dambreak_case
 
+    from mps_core.neighbours import FillChoice
     from mps_core.simulation import Simulation
 
+    setup = "relative" if args.relative else "fast"
     # the run to the developed state on --run-threads (the kernels gather: the same
     # particles on any thread count), the timed blocks on one
-    sim = Simulation(*_case(args.resolution, args.relative, args.run_threads))
+    numba.set_num_threads(min(args.run_threads, numba.config.NUMBA_NUM_THREADS))
+    sim = Simulation(*dambreak_case(args.resolution, setup))
     n = sim.particles.size
     states = {}
     t0 = time.perf_counter()
@@ -89,9 +66,9 @@ def measure(args: argparse.Namespace) -> dict:
     runs = {}
     for name in states:
         for fill in args.fills.split(","):
-            run = Simulation(*_case(args.resolution, args.relative))
+            run = Simulation(*dambreak_case(args.resolution, setup))
             if fill != "auto":
-                run.search.fill = _Forced(fill == "branchless")
+                run.search.fill = FillChoice(fixed=fill == "branchless")
             runs[name if fill == "auto" else f"{name}_{fill}"] = (run, states[name])
     del sim
     out = {name: dict(wall_s=0.0, steps=0, rebuilds=0, timers={}, entries=[])

@@ -111,22 +111,28 @@ def _pairs_within(x, start, index, radius, rows, include=None, chunk=200_000):
     return total
 
 
-def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
+def dambreak_case(resolution: int, setup: str):
+    """(particles, params) of the dam break at a / l0 = ``resolution`` for a list set-up
+    (``fast``, ``lean``, ``relative``)."""
     from mps_core.geometry import dam_break
     from mps_core.params import Params, sound_speed_for_depth
+
+    a = 1.0
+    l0 = a / resolution
+    kw = dict(rebuild="step", skin=0.0) if setup == "lean" else dict(
+        rebuild="auto", skin=FAST_SKIN)
+    if setup == "relative":
+        kw["rebuild_check"] = "relative"
+    params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2 * a), re_factor=2.1, **kw)
+    return dam_break(a, l0, params.re_max, dim=3, tank_length=2 * a, breadth=a), params
+
+
+def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
     from mps_core.particles import DUMMY, FLUID
     from mps_core.simulation import Simulation
 
-    a = 1.0
-
     def make(res):
-        l0 = a / res
-        kw = dict(rebuild="step", skin=0.0) if setup == "lean" else dict(
-            rebuild="auto", skin=FAST_SKIN)
-        if setup == "relative":
-            kw["rebuild_check"] = "relative"
-        params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2 * a), re_factor=2.1, **kw)
-        parts = dam_break(a, l0, params.re_max, dim=3, tank_length=2 * a, breadth=a)
+        parts, params = dambreak_case(res, setup)
         return Simulation(parts, params), params
 
     small, _ = make(12)  # compile every kernel on a small case first

@@ -691,18 +691,23 @@ class FillChoice:
     list. A build uses the loop that was faster per row at its last timing, and the other
     again every ``RETRY`` builds, so the choice follows the flow (results do not depend
     on it). Only one-pass builds are timed (:func:`build_direct` with a list to reuse: a
-    run's rebuilds); a first build or a restart's counts and fills twice."""
+    run's rebuilds); a first build or a restart's counts and fills twice. ``fixed``
+    (True: branch-free, False: the branch) takes that loop every time, still timed (for
+    benchmarks and tests)."""
 
     #: every RETRY-th build times the other loop again
     RETRY = 8
 
-    def __init__(self) -> None:
+    def __init__(self, fixed: bool | None = None) -> None:
         self.seconds_per_row: dict[bool, float | None] = {False: None, True: None}
         self.builds = 0
+        self.fixed = fixed
 
     def pick(self) -> bool:
         """True: the branch-free fill for the next build."""
         self.builds += 1
+        if self.fixed is not None:
+            return bool(self.fixed)
         if self.seconds_per_row[False] is None:
             return False
         if self.seconds_per_row[True] is None:

@@ -158,6 +158,8 @@ class PairLoad:
     CLIP = (0.5, 2.0)
     #: cap of one step's seconds in a window, in units of the window's median step
     SPIKE = 3.0
+    #: the steps a window holds at most (the latest; calibrations come at rebuilds)
+    KEPT_STEPS = 8 * WINDOW
     #: integer resolution of the scaled loads
     UNIT = 64
 
@@ -354,9 +356,13 @@ class ParallelSimulation(StepLoop):
     def step(self, max_dt: float | None = None) -> float:
         """Advance one step (collective); returns the dt taken. Books the step's kernel
         seconds on this rank for the next load calibration."""
+        if not isinstance(self.cost, PairLoad):
+            return super().step(max_dt)
         before = self._kernel_seconds()
         dt = super().step(max_dt)
         self._busy_steps.append(self._kernel_seconds() - before)
+        if len(self._busy_steps) > PairLoad.KEPT_STEPS:  # no calibration for a while
+            del self._busy_steps[:-PairLoad.KEPT_STEPS]  # (lists kept, or one rank)
         return dt
 
     def _kernel_seconds(self) -> float:

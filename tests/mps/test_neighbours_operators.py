@@ -99,20 +99,6 @@ def test_one_pass_build_gives_the_two_pass_list_entry_for_entry(dim, longest):
     assert np.all(np.diff(two.start)[~rows] == 0)
 
 
-class _Forced:
-    """A FillChoice that always picks one loop (and records nothing)."""
-
-    def __init__(self, branchless):
-        self.branchless = branchless
-        self.recorded = 0
-
-    def pick(self):
-        return self.branchless
-
-    def record(self, *args):
-        self.recorded += 1
-
-
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("trim", [True, False])
 @pytest.mark.parametrize("longest", [None, 4])
@@ -134,13 +120,15 @@ def test_branch_free_fill_gives_the_branch_fills_list_entry_for_entry(dim, trim,
         args = (p.x, search.window, radius, search.bucket, search.counter)
         lists = {}
         for branchless in (False, True):
-            choice = _Forced(branchless)
+            choice = nb.FillChoice(fixed=branchless)
             two = nb.build_direct(*args, trim=trim, rows=rows, fill=choice)
-            assert choice.recorded == 0  # a count and a fill: not timed against a scan
+            # a count and a fill: not timed against a scan
+            assert choice.seconds_per_row == {False: None, True: None}
             old = nb.NeighbourList(two.start.copy(), two.index.copy(), radius,
                                    max_row=-1 if longest is None else longest)
             one = nb.build_direct(*args, trim=trim, rows=rows, reuse=old, fill=choice)
-            assert choice.recorded == 1
+            assert choice.seconds_per_row[branchless] is not None
+            assert choice.seconds_per_row[not branchless] is None
             lists[branchless] = (two, one)
         for a, b in zip(lists[False], lists[True], strict=True):
             assert a.pairs > 0
