@@ -131,7 +131,8 @@ properties:
                description: "time integration, a name in mps_core.schemes.SCHEMES: emps
                  (explicit, weakly compressible) or simps (semi-implicit)"}
       gradient: {type: string, default: mps,
-                 description: "pressure-gradient operator (mps_core.schemes.OPERATORS): mps or lsmps"}
+                 description: "pressure-gradient operator (mps_core.schemes.OPERATORS): mps,
+                   mps_corrected (MPS with the corrective matrix where n >= beta n0) or lsmps"}
       laplacian: {type: string, default: mps,
                   description: "Laplacian operator (viscosity, PPE): mps or lsmps"}
       lsmps_gradient_order: {type: integer, minimum: 1, maximum: 4, default: 1,

@@ -73,7 +73,7 @@ class Params:
 
     # scheme and operators (registry names)
     scheme: str = "emps"  #: "emps" or "simps"
-    gradient: str = "mps"  #: pressure-gradient operator: "mps" or "lsmps"
+    gradient: str = "mps"  #: pressure-gradient operator: "mps", "mps_corrected" or "lsmps"
     laplacian: str = "mps"  #: Laplacian operator (viscosity, PPE): "mps" or "lsmps"
     lsmps_gradient_order: int = 1  #: LS-MPS polynomial order of the gradient (seed: 1)
     lsmps_laplacian_order: int = 2  #: LS-MPS polynomial order of the Laplacian (seed: 2)

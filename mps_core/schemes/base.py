@@ -169,6 +169,8 @@ class Scheme:
         grad = self._vector_work(particles.size, particles.dim)
         ops = st.ops
         ops.x = particles.x
+        if self.gradient_ops.gradient_needs_full:
+            ops.full = particles.n >= self.params.beta * self.n0  # n* of this step
         if self.params.dummy_pressure == "wall":
             self.copy_dummy_pressure(particles, st)
             ops = replace(ops, include=None)

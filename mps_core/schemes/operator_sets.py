@@ -4,6 +4,8 @@ A scheme asks for its operators by name (``Params.gradient``, ``Params.laplacian
 
 - ``"mps"``: original MPS (Koshizuka & Oka 1996), :mod:`mps_core.operators`; the PPE matrix
   is the symmetric MPS Laplacian, assembled here as CSR (solved by CG).
+- ``"mps_corrected"``: the original MPS operators with the corrective matrix on the
+  pressure gradient (Khayyer & Gotoh 2011) where the neighbourhood is full.
 - ``"lsmps"``: least-squares MPS (Tamai & Koshizuka 2014) from :mod:`mps_core.lsmps`
   (``lsmps_gradient(x, f, start, index, re, order, active, out)`` with ``f[n] -> out[n, d]``,
   ``lsmps_laplacian(x, f, start, index, re, order, active, out)`` with ``f[n] -> out[n]``).
@@ -87,6 +89,8 @@ class OperatorSet:
 
     name = ""
     symmetric_poisson = True
+    #: the gradient reads ``ctx.full`` (set by the scheme from the step's n* before it)
+    gradient_needs_full = False
 
     def __init__(self, params) -> None:
         self.params = params
@@ -135,6 +139,23 @@ class MPSOperators(OperatorSet):
                                                      ctx.re_lap, coef, shift)
         a = sp.csr_matrix((vals, cols, indptr), shape=(rows.size, rows.size))
         return a, vals[indptr[:-1]]
+
+
+@register_operator("mps_corrected")
+class CorrectedMPSOperators(MPSOperators):
+    """Original MPS operators with the corrective matrix on the pressure gradient
+    (:func:`mps_core.operators.corrected_pressure_gradient`), applied where the
+    neighbourhood is full (n* >= β n0, ``ctx.full``): a linear pressure field gets its exact
+    gradient on any particle arrangement there, which is what lets E-MPS settle at the
+    hydrostatic pressure when its lattice has rearranged (tests/mps/test_hydrostatic.py)."""
+
+    gradient_needs_full = True
+
+    def gradient(self, ctx, p, active, form, out):
+        correct = active if ctx.full is None else active & ctx.full
+        mps_ops.corrected_pressure_gradient(ctx.x, p, ctx.start, ctx.index, ctx.re, ctx.n0,
+                                            active, int(form), correct, out,
+                                            include=ctx.include)
 
 
 def _import_optional(name: str):

@@ -24,6 +24,15 @@ E-MPS 0.963, E-MPS smoothed 0.979, SI-MPS 0.992, SI-MPS + LS-MPS gradient 0.972,
 LS-MPS viscosity 0.956; 3D (l0 = 0.0125 m, H = 0.1 m, window 0.35-0.5 s): E-MPS smoothed
 1.000, SI-MPS 0.972. E-MPS smoothed misses the 2 % goal (2.1 %; 1-4 % for s = 0.25-0.75):
 its pressure field is structured at the lattice scale, so the probe is tested at 3 %.
+
+Why E-MPS settles low: its lattice rearranges while settling (rows shift sideways), and on
+the settled arrangement the MPS gradient's gain d/n0 Σ w z²/r² is 1.049 vertically and
+0.955 horizontally (interior particles, 2D l0 = 0.01 m, n/n0 = 1.002), so ρg is balanced by
+a pressure about 4 % below hydrostatic. The corrective matrix C_i (gradient =
+"mps_corrected", :func:`mps_core.operators.corrected_pressure_gradient`) removes that gain:
+E-MPS smoothed 1.014 (slope 1.028), raw E-MPS 1.001; 3D smoothed 1.003. At l0 = 0.005 m
+the corrected interior is within 1 % but the four layers next to the floor read 1.02-1.17
+(1.081 on the probe): a wall-layer structure the correction does not reach.
 """
 
 from __future__ import annotations
@@ -82,6 +91,9 @@ CASES_2D = [
     ("emps", dict(scheme="emps"), 0.05),
     ("emps_smoothed", dict(scheme="emps", smoothing=0.5), 0.03),
     ("simps", dict(scheme="simps"), 0.02),
+    # the corrective matrix on the gradient (gradient = "mps_corrected"): 1.014
+    ("emps_smoothed_corrected", dict(scheme="emps", smoothing=0.5, gradient="mps_corrected"),
+     0.02),
 ]
 
 

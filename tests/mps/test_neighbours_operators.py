@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from mps_core.neighbours import NeighbourSearch, counting_sort
-from mps_core.operators import laplacian, number_density, pressure_gradient, reference_values
+from mps_core.operators import (
+    corrected_pressure_gradient,
+    laplacian,
+    number_density,
+    pressure_gradient,
+    reference_values,
+)
 from mps_core.particles import Particles
 
 
@@ -279,3 +285,67 @@ def test_a_list_over_the_window_of_the_particles_buckets_equals_the_whole_grids(
     assert search.window.count == window.count and search.counter.size == window.count + 1
     assert np.array_equal(q.gid, p.gid)  # the order of bucket_order over the whole grid
     assert np.array_equal(nl.start, whole.start) and np.array_equal(nl.index, whole.index)
+
+
+def _gradient_case(dim, jitter, seed=1):
+    l0, re = 0.1, 2.1 * 0.1
+    x = _lattice(dim, 14 if dim == 2 else 8, l0, jitter=jitter, seed=seed)
+    p = Particles.from_positions(x)
+    nl = NeighbourSearch(x.min(0) - l0, x.max(0) + l0, re, "direct").update(p)
+    n0, _ = reference_values(l0, re, dim)
+    interior = np.all((p.x > x.min(0) + re + l0) & (p.x < x.max(0) - re - l0), axis=1)
+    return p, nl, re, n0, interior
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_corrected_gradient_is_exact_for_a_linear_field_on_a_perturbed_lattice(dim):
+    """C_i <∇P>_i^MPS with the (P_j - P_i) form: the gradient of P = 1 + b·x to round-off at
+    every interior particle of a lattice jittered by up to 0.3 l0, where the plain MPS
+    gradient is off by several per cent."""
+    p, nl, re, n0, interior = _gradient_case(dim, 0.3)
+    b = np.array([3.0, -2.0, 0.5][:dim])
+    pres = 1.0 + p.x @ b
+    active = np.ones(p.size, dtype=np.bool_)
+    out = np.zeros((p.size, dim))
+    corrected_pressure_gradient(p.x, pres, nl.start, nl.index, re, n0, active, 2, active, out)
+    np.testing.assert_allclose(out[interior], np.broadcast_to(b, out[interior].shape),
+                               rtol=1e-10, atol=1e-10)
+    plain = np.zeros((p.size, dim))
+    corrected_pressure_gradient(p.x, pres, nl.start, nl.index, re, n0, active, 2,
+                                np.zeros(p.size, dtype=np.bool_), plain)
+    err = np.abs(plain[interior] - b).max() / np.abs(b).max()
+    assert err > 0.05, f"the plain gradient is already exact ({err:.3g}): a weak test"
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("form", [0, 1])
+def test_corrected_gradient_is_the_mps_gradient_on_the_lattice_and_where_not_corrected(dim,
+                                                                                    form):
+    """C_i = I on the regular lattice (the corrected gradient equals the MPS one there, both
+    forms); with ``correct`` False, and at a row whose neighbourhood is too sparse for a
+    well-conditioned C_i, the kernel gives the MPS gradient on any arrangement."""
+    rng = np.random.default_rng(5)
+    for jitter, correct_all in ((0.0, True), (0.3, False)):
+        p, nl, re, n0, interior = _gradient_case(dim, jitter)
+        pres = rng.uniform(0.0, 1.0, p.size)
+        active = np.ones(p.size, dtype=np.bool_)
+        ref = np.zeros((p.size, dim))
+        pressure_gradient(p.x, pres, nl.start, nl.index, re, n0, active, form, ref)
+        out = np.zeros((p.size, dim))
+        correct = np.full(p.size, correct_all)
+        corrected_pressure_gradient(p.x, pres, nl.start, nl.index, re, n0, active, form,
+                                    correct, out)
+        rows = interior if correct_all else slice(None)
+        np.testing.assert_allclose(out[rows], ref[rows], rtol=1e-9,
+                                   atol=1e-12 * np.abs(ref).max())
+    # a corner particle (a quarter or an eighth of a neighbourhood): det(C⁻¹) < 1/2, kept
+    p, nl, re, n0, _ = _gradient_case(dim, 0.0)
+    corner = np.argmin(p.x.sum(1))
+    pres = rng.uniform(0.0, 1.0, p.size)
+    active = np.ones(p.size, dtype=np.bool_)
+    ref = np.zeros((p.size, dim))
+    out = np.zeros((p.size, dim))
+    pressure_gradient(p.x, pres, nl.start, nl.index, re, n0, active, form, ref)
+    corrected_pressure_gradient(p.x, pres, nl.start, nl.index, re, n0, active, form, active,
+                                out)
+    np.testing.assert_allclose(out[corner], ref[corner], rtol=1e-9)
