@@ -222,6 +222,11 @@ class StepLoop:
 
         rebuild, moved = self._rebuild_due(moved)  # and did any rank move a particle?
         if rebuild:
+            if moved > 0.0:
+                # distributed: the ghosts that their owners' collisions moved, before the
+                # list is built from them (a rebuild without a decomposition keeps the
+                # ghosts as they are)
+                self._refresh(pt, ("x", "v"))
             st = None  # let the old lists go before the new ones are allocated
             self._rebuild()
             st = self._state  # a new list: n* from it, in its order (n_ready is False)

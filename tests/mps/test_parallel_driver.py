@@ -151,6 +151,18 @@ def test_two_ranks_give_the_serial_particles_by_gid_to_round_off(variant, workdi
     assert all(n > 0 for n in stats["owned"]) and all(g > 0 for g in stats["ghosts"])
 
 
+def test_collisions_that_move_a_ghost_before_a_rebuild_give_the_serial_particles(
+        workdir, reference, two_ranks):
+    """The collision variant on an RCB partition: its surge crosses the cut, and in some
+    steps a collision moves a particle that another rank holds as a ghost just before a
+    list rebuild (the serial particles to round-off, which the 2-rank run missed by 4e-9 m
+    and 6.5 Pa from step 149 on while such a rebuild kept the stale ghost)."""
+    final = load_npz(workdir / "final_auto_smoothed_rcb_2ranks.npz")
+    assert_same_by_gid(reference["auto_smoothed"], final, "auto_smoothed on RCB")
+    stats = two_ranks["auto_smoothed_rcb"]
+    assert stats["collisions"] > 0 and stats["rebuilds"] == reference["auto_smoothed_rebuilds"]
+
+
 def test_two_ranks_decide_the_relative_rebuild_test_as_the_serial_run(reference, two_ranks,
                                                                      workdir):
     """The relative test's cells hold every rank's particles after the exchange: the 2-rank

@@ -32,9 +32,10 @@ from mps_core.simulation import InstabilityError
 METHOD = {"step": "rcb", "auto_smoothed": "sfc"}
 
 
-def simulation(comm, variant):
+def simulation(comm, variant, method=None):
     parts, params = case(variant)
-    return ParallelSimulation(parts, params, comm=comm, method=METHOD.get(variant, "rcb"),
+    return ParallelSimulation(parts, params, comm=comm,
+                              method=method or METHOD.get(variant, "rcb"),
                               threshold=THRESHOLD, cost=kind_cost(COST),
                               halo_layers=HALO_LAYERS.get(variant, 2))
 
@@ -46,8 +47,21 @@ def save(sim, path: Path) -> None:
 
 
 def contract(comm, out: Path, variant: str) -> dict:
-    rank, size = comm.Get_rank(), comm.Get_size()
     sim = simulation(comm, variant)
+    return _contract(comm, out, variant, sim, variant)
+
+
+def collisions_on_rcb(comm, out: Path) -> dict:
+    """The collision variant on the other partition (RCB cuts along x, which the surge
+    crosses): a rebuild in a step whose collisions moved a ghost's particle on its owner
+    builds its list from the ghost's new position (a rebuild without decomposition keeps
+    the ghosts; before the fix, the 2-rank run left the serial one at step 149)."""
+    sim = simulation(comm, "auto_smoothed", method="rcb")
+    return _contract(comm, out, "auto_smoothed", sim, "auto_smoothed_rcb")
+
+
+def _contract(comm, out: Path, variant: str, sim, tag: str) -> dict:
+    rank, size = comm.Get_rank(), comm.Get_size()
     if variant == "step":
         sim.set_partition(z_slabs(sim.grid.shape))
     writer = None
@@ -65,14 +79,14 @@ def contract(comm, out: Path, variant: str) -> dict:
         if k == CHECKPOINT_STEP[variant]:
             state = sim.state_dict()
             if rank == 0:
-                write_checkpoint(out / f"ckpt_{variant}_{size}ranks.h5", state)
+                write_checkpoint(out / f"ckpt_{tag}_{size}ranks.h5", state)
         if variant == "step" and k in SNAPSHOT_STEPS:
             full = sim.gather()
             if writer is not None:
                 writer.write(full, sim.time, sim.step_count)
     if writer is not None:
         writer.close()
-    save(sim, out / f"final_{variant}_{size}ranks.npz")
+    save(sim, out / f"final_{tag}_{size}ranks.npz")
     stats = sim.parallel_stats()
     stats.update(total=sim.count_by_kind()["total"], steps=sim.step_count,
                  owned_each_step=sorted(set(owned_each_step)), collisions=sim.collisions,
@@ -119,6 +133,7 @@ def main():
     out = Path(sys.argv[1])
     result = {"step": contract(comm, out, "step"),
               "auto_smoothed": contract(comm, out, "auto_smoothed"),
+              "auto_smoothed_rcb": collisions_on_rcb(comm, out),
               "thrown": contract(comm, out, "thrown"),
               "thrown_relative": contract(comm, out, "thrown_relative"),
               "restart_thrown_relative": restart(comm, out, "thrown_relative"),
