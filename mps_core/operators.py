@@ -128,9 +128,16 @@ def _neighbour_min_pressure(x, p, start, index, re, active, include, masked, out
         out[i] = p_ref
 
 
+#: smallest det(C_i⁻¹) (1 on the full lattice) at which the gradient is corrected; a
+#: sparser neighbourhood keeps the plain MPS gradient
+CORRECTION_DET_MIN = 0.5
+
+
 @njit(**FAST)
-def _pressure_gradient(x, p, start, index, re, n0, active, p_min, use_min, out, include,
-                       masked, dims):
+def _pressure_gradient(x, p, start, index, re, n0, active, p_min, use_min, sign, out, include,
+                       masked, dims, corrected, correct):
+    """One source for the plain and the corrected gradient: ``corrected`` is () or (0,), a
+    compile-time constant, so the plain kernel compiles without the moment sums."""
     d = len(dims)
     n = x.shape[0]
     coef = d / n0
@@ -139,8 +146,10 @@ def _pressure_gradient(x, p, start, index, re, n0, active, p_min, use_min, out, 
         a0 = 0.0
         a1 = 0.0
         a2 = 0.0
+        # moment matrix Σ w r r^T / r² (symmetric: six entries), corrected kernel only
+        m00 = m01 = m02 = m11 = m12 = m22 = 0.0
         if active[i]:
-            shift = p_min[i] if use_min else -p[i]
+            shift = p_min[i] if use_min else sign * p[i]
             for m in range(start[i], start[i + 1]):
                 j = index[m]
                 d0 = x[j, 0] - x[i, 0]
@@ -161,99 +170,67 @@ def _pressure_gradient(x, p, start, index, re, n0, active, p_min, use_min, out, 
                 a1 += f * d1
                 if d == 3:
                     a2 += f * d2
-        out[i, 0] = coef * a0
-        out[i, 1] = coef * a1
-        if d == 3:
-            out[i, 2] = coef * a2
-
-
-def pressure_gradient(x, p, start, index, re, n0, active, form, out, include=None):
-    """<∇P>_i; ``form`` 0: (P_j + P_i) (E-MPS), 1: (P_j - min_j P_j) (SI-MPS).
-
-    The SI-MPS minimum (over the neighbours within re, P_i included) is a pass of its own:
-    with it inside the gradient kernel, the runtime form and mask flags together keep LLVM
-    from vectorising the pair loop (3.9 against 2.4 ns per list entry, 1 thread)."""
-    masked = include is not None
-    inc = include if masked else _NO_MASK
-    dims = DIMS[x.shape[1]]
-    use_min = int(form) == 1
-    if use_min:
-        p_min = np.empty(x.shape[0])
-        _neighbour_min_pressure(x, p, start, index, re, active, inc, masked, p_min, dims)
-    else:
-        p_min = _NO_PRESSURE
-    _pressure_gradient(x, p, start, index, re, n0, active, p_min, use_min, out, inc,
-                       masked, dims)
-
-
-#: smallest det(C_i⁻¹) (1 on the full lattice) at which the gradient is corrected; a
-#: sparser neighbourhood keeps the plain MPS gradient
-CORRECTION_DET_MIN = 0.5
-
-
-@njit(**FAST)
-def _corrected_pressure_gradient(x, p, start, index, re, n0, active, p_min, form, correct,
-                                 out, include, masked, dims):
-    d = len(dims)
-    coef = d / n0
-    re2 = re * re
-    for i in prange(x.shape[0]):
-        a0 = a1 = a2 = 0.0
-        # moment matrix Σ w r r^T / r² (symmetric: six entries)
-        m00 = m01 = m02 = m11 = m12 = m22 = 0.0
-        if active[i]:
-            shift = p_min[i] if form == 1 else (p[i] if form == 2 else -p[i])
-            for k in range(start[i], start[i + 1]):
-                j = index[k]
-                d0 = x[j, 0] - x[i, 0]
-                d1 = x[j, 1] - x[i, 1]
-                d2 = x[j, 2] - x[i, 2] if d == 3 else 0.0
-                rs = clamped_r2(d0 * d0 + d1 * d1 + d2 * d2, re2)
-                r = math.sqrt(rs)
-                w = (re - r) / (r * rs)  # w_ij / r², exactly 0 from re on
-                if masked:
-                    w = w if include[j] else 0.0
-                f = (p[j] - shift) * w
-                a0 += f * d0
-                a1 += f * d1
-                a2 += f * d2
-                m00 += w * d0 * d0
-                m01 += w * d0 * d1
-                m11 += w * d1 * d1
-                if d == 3:
-                    m02 += w * d0 * d2
-                    m12 += w * d1 * d2
-                    m22 += w * d2 * d2
-            a0 *= coef
-            a1 *= coef
-            a2 *= coef
-            if correct[i]:
-                m00 *= coef
-                m01 *= coef
-                m11 *= coef
+                if len(corrected) > 0:
+                    wr = w * (inv * inv)
+                    m00 += wr * d0 * d0
+                    m01 += wr * d0 * d1
+                    m11 += wr * d1 * d1
+                    if d == 3:
+                        m02 += wr * d0 * d2
+                        m12 += wr * d1 * d2
+                        m22 += wr * d2 * d2
+            if len(corrected) > 0 and correct[i]:
+                # C_i <∇P>_i^MPS = (d/n0 M)⁻¹ (d/n0 a) = M⁻¹ a, and out = coef a below:
+                # a <- M⁻¹ a / coef; the threshold is on det(d/n0 M) = coef^d det M
                 if d == 2:
                     det = m00 * m11 - m01 * m01
-                    if det > CORRECTION_DET_MIN:
+                    if det * coef * coef > CORRECTION_DET_MIN:
+                        det *= coef
                         a0, a1 = (m11 * a0 - m01 * a1) / det, (m00 * a1 - m01 * a0) / det
                 else:
-                    m02 *= coef
-                    m12 *= coef
-                    m22 *= coef
                     c00 = m11 * m22 - m12 * m12
                     c01 = m02 * m12 - m01 * m22
                     c02 = m01 * m12 - m02 * m11
                     det = m00 * c00 + m01 * c01 + m02 * c02
-                    if det > CORRECTION_DET_MIN:
+                    if det * coef * coef * coef > CORRECTION_DET_MIN:
+                        det *= coef
                         c11 = m00 * m22 - m02 * m02
                         c12 = m01 * m02 - m00 * m12
                         c22 = m00 * m11 - m01 * m01
                         a0, a1, a2 = ((c00 * a0 + c01 * a1 + c02 * a2) / det,
                                       (c01 * a0 + c11 * a1 + c12 * a2) / det,
                                       (c02 * a0 + c12 * a1 + c22 * a2) / det)
-        out[i, 0] = a0
-        out[i, 1] = a1
+        out[i, 0] = coef * a0
+        out[i, 1] = coef * a1
         if d == 3:
-            out[i, 2] = a2
+            out[i, 2] = coef * a2
+
+
+def _gradient(x, p, start, index, re, n0, active, form, out, include, corrected, correct):
+    masked = include is not None
+    inc = include if masked else _NO_MASK
+    dims = DIMS[x.shape[1]]
+    form = int(form)
+    if form not in (0, 1, 2):
+        raise ValueError(f"gradient form must be 0, 1 or 2, got {form}")
+    use_min = form == 1
+    if use_min:
+        p_min = np.empty(x.shape[0])
+        _neighbour_min_pressure(x, p, start, index, re, active, inc, masked, p_min, dims)
+    else:
+        p_min = _NO_PRESSURE
+    _pressure_gradient(x, p, start, index, re, n0, active, p_min, use_min,
+                       1.0 if form == 2 else -1.0, out, inc, masked, dims, corrected,
+                       correct)
+
+
+def pressure_gradient(x, p, start, index, re, n0, active, form, out, include=None):
+    """<∇P>_i; ``form`` 0: (P_j + P_i) (E-MPS), 1: (P_j - min_j P_j) (SI-MPS), 2: (P_j - P_i).
+
+    The SI-MPS minimum (over the neighbours within re, P_i included) is a pass of its own:
+    with it inside the gradient kernel, the runtime form and mask flags together keep LLVM
+    from vectorising the pair loop (3.9 against 2.4 ns per list entry, 1 thread)."""
+    _gradient(x, p, start, index, re, n0, active, form, out, include, (), _NO_MASK)
 
 
 def corrected_pressure_gradient(x, p, start, index, re, n0, active, form, correct, out,
@@ -263,24 +240,12 @@ def corrected_pressure_gradient(x, p, start, index, re, n0, active, form, correc
         C_i = (d/n0 Σ_j w_ij r_ij ⊗ r_ij / |r_ij|²)⁻¹,   <∇P>_i = C_i · <∇P>_i^MPS
 
     for the particles where ``correct[i]`` and det(C_i⁻¹) > ``CORRECTION_DET_MIN`` (the
-    plain MPS gradient elsewhere); C_i = I on the full lattice. ``form`` 0 and 1 as
-    :func:`pressure_gradient`, 2: (P_j - P_i), which the correction makes exact for a linear
-    P on any arrangement of a full neighbourhood (the (P_i + P_j) form adds 2 P_i C_i
-    <Σ_j r_ij w_ij / r_ij²>, the repulsion that keeps E-MPS particles apart). Not
-    antisymmetric pair by pair: momentum is conserved to the correction's size only."""
-    masked = include is not None
-    inc = include if masked else _NO_MASK
-    form = int(form)
-    if form not in (0, 1, 2):
-        raise ValueError(f"gradient form must be 0, 1 or 2, got {form}")
-    if form == 1:
-        p_min = np.empty(x.shape[0])
-        _neighbour_min_pressure(x, p, start, index, re, active, inc, masked, p_min,
-                                DIMS[x.shape[1]])
-    else:
-        p_min = _NO_PRESSURE
-    _corrected_pressure_gradient(x, p, start, index, re, n0, active, p_min, form, correct,
-                                 out, inc, masked, DIMS[x.shape[1]])
+    plain MPS gradient elsewhere); C_i = I on the full lattice. ``form`` as
+    :func:`pressure_gradient`; with 2, (P_j - P_i), the correction makes the gradient of a
+    linear P exact on any arrangement of a full neighbourhood (the (P_i + P_j) form adds
+    2 P_i C_i <Σ_j r_ij w_ij / r_ij²>, the repulsion that keeps E-MPS particles apart).
+    Not antisymmetric pair by pair: momentum is conserved to the correction's size only."""
+    _gradient(x, p, start, index, re, n0, active, form, out, include, (0,), correct)
 
 
 @njit(**FAST)
