@@ -32,7 +32,8 @@ a pressure about 4 % below hydrostatic. The corrective matrix C_i (gradient =
 "mps_corrected", :func:`mps_core.operators.corrected_pressure_gradient`) removes that gain:
 E-MPS smoothed 1.014 (slope 1.028), raw E-MPS 1.001; 3D smoothed 1.003. At l0 = 0.005 m
 the corrected interior is within 1 % but the four layers next to the floor read 1.02-1.17
-(1.081 on the probe): a wall-layer structure the correction does not reach.
+(1.081 on the probe at 0.5-0.8 s, 1.033 once settled at 7.7-8.0 s): a wall-layer excess
+the correction does not reach (docs/verification_mps.md).
 """
 
 from __future__ import annotations
