@@ -127,6 +127,11 @@ class Scheme:
         if not st.dummy_copy_local:
             self.refresh(particles, ("p",))
 
+    def mark_full(self, particles, st: StepState) -> None:
+        """``st.ops.full`` = n >= β n0 (the full neighbourhoods, from the present n), for
+        the operators that read it (``OperatorSet.*_needs_full``)."""
+        st.ops.full = particles.n >= self.params.beta * self.n0
+
     def _vector_work(self, n: int, d: int) -> np.ndarray:
         """One (n, d) work array, shared by the viscosity and the pressure-gradient phases
         (each consumes it before the other fills it)."""
@@ -142,7 +147,8 @@ class Scheme:
         lap = self._vector_work(particles.size, particles.dim)
         if p.nu > 0.0:
             st.ops.x = particles.x
-            st.ops.full = particles.n >= p.beta * self.n0  # n of the last pressure phase
+            if self.laplacian_ops.laplacian_needs_full:
+                self.mark_full(particles, st)  # n of the last pressure phase
             self.laplacian_ops.laplacian(st.ops, particles.v, st.moving, lap)
         else:
             lap[:] = 0.0
@@ -170,7 +176,7 @@ class Scheme:
         ops = st.ops
         ops.x = particles.x
         if self.gradient_ops.gradient_needs_full:
-            ops.full = particles.n >= self.params.beta * self.n0  # n* of this step
+            self.mark_full(particles, st)  # n* of this step
         if self.params.dummy_pressure == "wall":
             self.copy_dummy_pressure(particles, st)
             ops = replace(ops, include=None)

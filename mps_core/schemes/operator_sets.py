@@ -89,8 +89,10 @@ class OperatorSet:
 
     name = ""
     symmetric_poisson = True
-    #: the gradient reads ``ctx.full`` (set by the scheme from the step's n* before it)
+    #: the operator reads ``ctx.full`` (n >= β n0): the scheme sets it before the call
+    #: (:meth:`mps_core.schemes.base.Scheme.mark_full`), and only then
     gradient_needs_full = False
+    laplacian_needs_full = False
 
     def __init__(self, params) -> None:
         self.params = params
@@ -176,6 +178,7 @@ class LSMPSOperators(OperatorSet):
     :func:`mps_core.poisson.laplacian_matrix` restricted to the unknowns (not symmetric)."""
 
     symmetric_poisson = False
+    laplacian_needs_full = True
 
     def __init__(self, params) -> None:
         super().__init__(params)
