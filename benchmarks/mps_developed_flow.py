@@ -14,7 +14,11 @@ particle-step in all and by phase, rebuilds per step, list entries per particle,
 ratio developed / collapse start, which carries the collapse-start figures of the larger
 ``mps_throughput.py`` run over to its developed flow. ``--fills auto,branch,branchless``
 alternates runs whose list builds use the fill choice, or always one fill loop
-(``mps_core.neighbours.FillChoice``), from both states.
+(``mps_core.neighbours.FillChoice``), from both states. ``--viscosity split,fused``
+alternates runs with the viscous term in its own pass (the seed's step) and fused into
+the pressure-gradient pass (``Params.fuse_viscosity``); a fused run starts each block from
+its state with the Laplacian the seed's step would compute there as the carried one, so
+that every timed step is a fused step.
 
     python benchmarks/mps_developed_flow.py --resolution 40 --blocks 10 \\
         --out benchmarks/results/mps_developed_flow.json
@@ -43,6 +47,7 @@ def measure(args: argparse.Namespace) -> dict:
     from mps_throughput import dambreak_case
 
     from mps_core.neighbours import FillChoice
+    from mps_core.schemes.base import FUSED_LAPLACIAN
     from mps_core.simulation import Simulation
 
     setup = "relative" if args.relative else "fast"
@@ -66,10 +71,22 @@ def measure(args: argparse.Namespace) -> dict:
     runs = {}
     for name in states:
         for fill in args.fills.split(","):
-            run = Simulation(*dambreak_case(args.resolution, setup))
-            if fill != "auto":
-                run.search.fill = FillChoice(fixed=fill == "branchless")
-            runs[name if fill == "auto" else f"{name}_{fill}"] = (run, states[name])
+            for visc in args.viscosity.split(","):
+                run = Simulation(*dambreak_case(args.resolution, setup, visc == "fused"))
+                if fill != "auto":
+                    run.search.fill = FillChoice(fixed=fill == "branchless")
+                state = states[name]
+                if visc == "fused":  # the carried Laplacian: the seed's at the state
+                    run.load_state_dict(copy.deepcopy(state))
+                    pt, st = run.particles, run._state
+                    lap = np.zeros_like(pt.v)
+                    st.ops.x = pt.x
+                    run.scheme.laplacian_ops.laplacian(st.ops, pt.v, st.moving, lap)
+                    pt.extra[FUSED_LAPLACIAN] = lap
+                    state = copy.deepcopy(run.state_dict())
+                key = name + ("" if fill == "auto" else f"_{fill}") + (
+                    "" if visc == "split" else f"_{visc}")
+                runs[key] = (run, state)
     del sim
     out = {name: dict(wall_s=0.0, steps=0, rebuilds=0, timers={}, entries=[])
            for name in runs}
@@ -96,8 +113,7 @@ def measure(args: argparse.Namespace) -> dict:
         rec["particle_steps_per_s_per_core"] = steps * n / rec["wall_s"]
         rec["rebuilds_per_step"] = rec["rebuilds"] / steps
         rec["list_entries_per_particle"] = float(np.mean(rec.pop("entries")))
-    first = args.fills.split(",")[0]
-    key = "" if first == "auto" else f"_{first}"
+    key = _headline_key(args)
     dev, start = out["developed" + key], out["collapse_start" + key]
     return dict(particles=n, resolution=args.resolution, l0=sim.params.l0,
                 rebuild_check=sim.params.rebuild_check, warmup_steps=args.warmup,
@@ -107,6 +123,12 @@ def measure(args: argparse.Namespace) -> dict:
                 states=out,
                 developed_over_collapse_start=dev["ns_per_particle_step"]
                 / start["ns_per_particle_step"])
+
+
+def _headline_key(args: argparse.Namespace) -> str:
+    """Suffix of the headline runs: the first fill loop and the first viscosity given."""
+    fill, visc = args.fills.split(",")[0], args.viscosity.split(",")[0]
+    return ("" if fill == "auto" else f"_{fill}") + ("" if visc == "split" else f"_{visc}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -123,6 +145,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fills", default="auto",
                    help="list fill loops to alternate: auto (the FillChoice), branch, "
                         "branchless (comma-separated; the first is the headline)")
+    p.add_argument("--viscosity", default="split",
+                   help="viscous term to alternate: split (its own pass), fused "
+                        "(Params.fuse_viscosity); comma-separated, the first is the headline")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results"
                    / "mps_developed_flow.json")
     args = p.parse_args(argv)
@@ -141,8 +166,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name}: {rec['particle_steps_per_s_per_core'] / 1e6:.3f} M "
               f"particle-steps/s/core, {rec['rebuilds_per_step']:.3f} rebuilds per step",
               file=sys.stderr)
-    first = args.fills.split(",")[0]
-    key = "" if first == "auto" else f"_{first}"
+    key = _headline_key(args)
     s, d = result["states"]["collapse_start" + key], result["states"]["developed" + key]
     print(f"mps_developed_flow: {result['particles']} particles, collapse start "
           f"{s['particle_steps_per_s_per_core'] / 1e6:.3f} M particle-steps/s/core "

@@ -34,6 +34,10 @@ Cases
 Every measurement runs in its own worker process (fresh memory, its own thread count).
 Timings are wall clock over the timed steps after warm-up steps that compile the kernels.
 
+``--viscosity split,fused`` runs every dam-break measurement with the viscous term in its
+own pass (the seed's step) and fused into the pressure-gradient pass
+(``Params.fuse_viscosity``), one after the other; a fused step has one pair pass fewer,
+and its pairs count once.
 ``--ab DIR`` runs every dam-break measurement also with the ``mps_core`` package found in
 ``DIR`` (e.g. a ``git worktree`` of an older commit), right after this checkout's, so that
 both see the same machine; rows carry ``side`` A (this checkout) or B.
@@ -51,6 +55,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import itertools
 import json
 import os
 import platform
@@ -111,9 +116,9 @@ def _pairs_within(x, start, index, radius, rows, include=None, chunk=200_000):
     return total
 
 
-def dambreak_case(resolution: int, setup: str):
+def dambreak_case(resolution: int, setup: str, fused: bool = False):
     """(particles, params) of the dam break at a / l0 = ``resolution`` for a list set-up
-    (``fast``, ``lean``, ``relative``)."""
+    (``fast``, ``lean``, ``relative``); ``fused``: ``Params.fuse_viscosity``."""
     from mps_core.geometry import dam_break
     from mps_core.params import Params, sound_speed_for_depth
 
@@ -123,16 +128,17 @@ def dambreak_case(resolution: int, setup: str):
         rebuild="auto", skin=FAST_SKIN)
     if setup == "relative":
         kw["rebuild_check"] = "relative"
-    params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2 * a), re_factor=2.1, **kw)
+    params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2 * a), re_factor=2.1,
+                    fuse_viscosity=fused, **kw)
     return dam_break(a, l0, params.re_max, dim=3, tank_length=2 * a, breadth=a), params
 
 
-def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
+def _dambreak(resolution: int, setup: str, steps: int, warmup: int, fused: bool = False):
     from mps_core.particles import DUMMY, FLUID
     from mps_core.simulation import Simulation
 
     def make(res):
-        parts, params = dambreak_case(res, setup)
+        parts, params = dambreak_case(res, setup, fused)
         return Simulation(parts, params), params
 
     small, _ = make(12)  # compile every kernel on a small case first
@@ -156,10 +162,13 @@ def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
     st = sim._state
     moving = pt.kind == FLUID
     every = np.ones(n, dtype=bool)
+    # the passes' pairs: number density, gradient, and the viscosity's own pass unless the
+    # gradient pass evaluates it (fuse_viscosity: one pass, its pairs counted once)
     pairs = (_pairs_within(pt.x, st.start, st.index, params.re, every)
-             + _pairs_within(pt.x, st.start, st.index, params.re, moving)
-             + _pairs_within(pt.x, st.start, st.index, params.re_lap, moving,
-                             include=pt.kind != DUMMY))
+             + _pairs_within(pt.x, st.start, st.index, params.re, moving))
+    if not fused:
+        pairs += _pairs_within(pt.x, st.start, st.index, params.re_lap, moving,
+                               include=pt.kind != DUMMY)
     rebuilds = sim.rebuilds - rebuilds0  # in the timed steps
     check_s = []
     if setup == "relative":  # the relative test at the timed state (limit 0: every pass)
@@ -173,6 +182,7 @@ def _dambreak(resolution: int, setup: str, steps: int, warmup: int):
         sim._rebuild()
         rebuild_s.append(time.perf_counter() - t1)
     return dict(particles=n, fluid=int(moving.sum()), l0=params.l0, steps=steps,
+                viscosity="fused" if fused else "split",
                 skin=params.skin, rebuild_s=min(rebuild_s),
                 relative_check_s=min(check_s) if check_s else 0.0,
                 warmup_steps=warmup, wall_s=wall, s_per_step=wall / steps,
@@ -266,7 +276,8 @@ def _worker(spec: dict) -> dict:
                                    if spec.get("rebuild_check", "absolute") != "absolute"
                                    else {}))
     elif spec["case"] == "dambreak":
-        out = _dambreak(spec["resolution"], spec["setup"], spec["steps"], spec["warmup"])
+        out = _dambreak(spec["resolution"], spec["setup"], spec["steps"], spec["warmup"],
+                        spec.get("viscosity") == "fused")
         cores = spec["threads"]
         out["particle_steps_per_s_per_core"] = out["particles"] * out["steps"] / out[
             "wall_s"] / cores
@@ -353,6 +364,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--resolution", type=int, default=80, help="dam break a / l0")
     ap.add_argument("--steps", type=int, default=30, help="timed dam-break steps")
     ap.add_argument("--setups", default="fast,lean", help="dam-break list set-ups")
+    ap.add_argument("--viscosity", default="split",
+                    help="dam-break viscous term: split (its own pass, the seed's step), "
+                         "fused (Params.fuse_viscosity), or both comma-separated "
+                         "(alternated per set-up and thread count)")
     ap.add_argument("--no-mallopt", action="store_true",
                     help="leave glibc's mmap threshold dynamic (faster, more memory)")
     ap.add_argument("--ab", type=Path, help="also run every dam-break case with the "
@@ -381,19 +396,19 @@ def main(argv: list[str] | None = None) -> int:
             results["rebuild_interval" if setup == "fast" else "rebuild_interval_relative"] \
                 = row
             intervals[setup] = row
-        for setup in args.setups.split(","):
-            for t in threads:
-                row = intervals.get(setup)
-                spec = dict(case="dambreak", setup=setup, resolution=res, steps=steps,
-                            warmup=5, threads=t, mallopt=not args.no_mallopt,
-                            steps_per_rebuild=row["steps_per_rebuild"] if row else None,
-                            relative_checks_per_step=row["relative_checks_per_step"]
-                            if row else 0.0)
-                if setup == "relative" and "fast" in intervals:
-                    spec["steps_per_rebuild_absolute"] = intervals["fast"]["steps_per_rebuild"]
-                results["dambreak"].append(_run_worker(spec))
-                if args.ab is not None:
-                    results["dambreak"].append(_run_worker(spec, args.ab.resolve()))
+        for setup, t, visc in itertools.product(args.setups.split(","), threads,
+                                                args.viscosity.split(",")):
+            row = intervals.get(setup)
+            spec = dict(case="dambreak", setup=setup, resolution=res, steps=steps,
+                        warmup=5, threads=t, mallopt=not args.no_mallopt, viscosity=visc,
+                        steps_per_rebuild=row["steps_per_rebuild"] if row else None,
+                        relative_checks_per_step=row["relative_checks_per_step"]
+                        if row else 0.0)
+            if setup == "relative" and "fast" in intervals:
+                spec["steps_per_rebuild_absolute"] = intervals["fast"]["steps_per_rebuild"]
+            results["dambreak"].append(_run_worker(spec))
+            if args.ab is not None:
+                results["dambreak"].append(_run_worker(spec, args.ab.resolve()))
     if "seed_table" in cases:
         for ops in ("standard", "high_order"):
             for mode in args.modes.split(","):

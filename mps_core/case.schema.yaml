@@ -176,6 +176,10 @@ properties:
                          gradient; none: dummies count in n only"}
       smoothing: {type: number, default: 0.0,
                   description: "E-MPS pressure smoothing weight in [0, 1]"}
+      fuse_viscosity: {type: boolean, default: false,
+                       description: "evaluate the viscous term in the pressure-gradient
+                         pass of the step before, at (r*, u*): one pair pass fewer (MPS
+                         operators, re_lap = re)"}
       alpha: {type: number, default: 0.05,
               description: "SI-MPS Tanaka-Masunaga weight of the density-deviation source"}
       beta: {type: number, default: 0.97,

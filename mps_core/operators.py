@@ -7,6 +7,9 @@
     <∇²f>_i = 2d/(λ0 n0) Σ_j (f_j - f_i) w_ij
     λ0 = Σ_j w_ij |r_ij|² / Σ_j w_ij                             (interior lattice particle)
 
+The E-MPS gradient and the Laplacian of the velocity at one radius can share one pass
+(:func:`pressure_gradient_and_laplacian`, ``Params.fuse_viscosity``).
+
 The seed's slides write the Laplacian with 2d/λ0 and the number density folded into λ0;
 with λ0 defined as above the factor is 2d/(λ0 n0). Kernels gather: particle i writes only
 its own entries; ``active[i]`` (bool) selects the particles to evaluate; ``include[j]``
@@ -135,9 +138,12 @@ CORRECTION_DET_MIN = 0.5
 
 @njit(**FAST)
 def _pressure_gradient(x, p, start, index, re, n0, active, p_min, use_min, sign, out, include,
-                       masked, dims, corrected, correct):
-    """One source for the plain and the corrected gradient: ``corrected`` is () or (0,), a
-    compile-time constant, so the plain kernel compiles without the moment sums."""
+                       masked, dims, corrected, correct, viscous, f, f_include, lap_coef,
+                       lap_out):
+    """One source for the plain, the corrected and the fused gradient: ``corrected`` and
+    ``viscous`` are () or (0,), compile-time constants, so the plain kernel compiles without
+    the moment sums and without the Laplacian of ``f`` (over the neighbours where
+    ``f_include``, with the same weight w: the fused kernel needs re_lap = re)."""
     d = len(dims)
     n = x.shape[0]
     coef = d / n0
@@ -146,6 +152,9 @@ def _pressure_gradient(x, p, start, index, re, n0, active, p_min, use_min, sign,
         a0 = 0.0
         a1 = 0.0
         a2 = 0.0
+        b0 = 0.0
+        b1 = 0.0
+        b2 = 0.0
         # moment matrix Σ w r r^T / r² (symmetric: six entries), corrected kernel only
         m00 = m01 = m02 = m11 = m12 = m22 = 0.0
         if active[i]:
@@ -163,13 +172,21 @@ def _pressure_gradient(x, p, start, index, re, n0, active, p_min, use_min, sign,
                 r = math.sqrt(rs)
                 inv = 1.0 / r
                 w = (re - r) * inv
-                if masked:
+                if len(viscous) > 0:
+                    wl = w if f_include[j] else 0.0
+                    b0 += (f[j, 0] - f[i, 0]) * wl
+                    b1 += (f[j, 1] - f[i, 1]) * wl
+                    if d == 3:
+                        b2 += (f[j, 2] - f[i, 2]) * wl
+                    if masked:  # the same mask (the driver checks): one gather of it
+                        w = wl
+                elif masked:
                     w = w if include[j] else 0.0
-                f = (p[j] - shift) * w * (inv * inv)
-                a0 += f * d0
-                a1 += f * d1
+                g = (p[j] - shift) * w * (inv * inv)
+                a0 += g * d0
+                a1 += g * d1
                 if d == 3:
-                    a2 += f * d2
+                    a2 += g * d2
                 if len(corrected) > 0:
                     wr = w * (inv * inv)
                     m00 += wr * d0 * d0
@@ -204,12 +221,33 @@ def _pressure_gradient(x, p, start, index, re, n0, active, p_min, use_min, sign,
         out[i, 1] = coef * a1
         if d == 3:
             out[i, 2] = coef * a2
+        if len(viscous) > 0:
+            lap_out[i, 0] = lap_coef * b0
+            lap_out[i, 1] = lap_coef * b1
+            if d == 3:
+                lap_out[i, 2] = lap_coef * b2
 
 
-def _gradient(x, p, start, index, re, n0, active, form, out, include, corrected, correct):
+def _gradient(x, p, start, index, re, n0, active, form, out, include, corrected, correct,
+              laplacian=None):
+    """The gradient kernels' driver; ``laplacian`` = (f, f_include, lam0, out): the fused
+    kernel also writes the MPS Laplacian of f (:func:`pressure_gradient_and_laplacian`)."""
     masked = include is not None
     inc = include if masked else _NO_MASK
     dims = DIMS[x.shape[1]]
+    if laplacian is None:
+        viscous, f, f_inc, lap_coef, lap_out = (), _NO_VECTOR, _NO_MASK, 0.0, _NO_VECTOR
+    else:
+        f, f_inc, lam0, lap_out = laplacian
+        if f.shape != x.shape or lap_out.shape != x.shape:
+            raise ValueError(f"the fused Laplacian needs f and out of shape {x.shape}, got "
+                             f"{f.shape} and {lap_out.shape}")
+        viscous, lap_coef = (0,), 2.0 * x.shape[1] / (lam0 * n0)
+        if f_inc is None:
+            f_inc = np.ones(x.shape[0], dtype=np.bool_)
+        if masked and inc is not f_inc:
+            raise ValueError("the fused kernel masks the gradient and the Laplacian with "
+                             "one array: include must be f_include or None")
     form = int(form)
     if form not in (0, 1, 2):
         raise ValueError(f"gradient form must be 0, 1 or 2, got {form}")
@@ -221,7 +259,7 @@ def _gradient(x, p, start, index, re, n0, active, form, out, include, corrected,
         p_min = _NO_PRESSURE
     _pressure_gradient(x, p, start, index, re, n0, active, p_min, use_min,
                        1.0 if form == 2 else -1.0, out, inc, masked, dims, corrected,
-                       correct)
+                       correct, viscous, f, f_inc, lap_coef, lap_out)
 
 
 def pressure_gradient(x, p, start, index, re, n0, active, form, out, include=None):
@@ -246,6 +284,21 @@ def corrected_pressure_gradient(x, p, start, index, re, n0, active, form, correc
     2 P_i C_i <Σ_j r_ij w_ij / r_ij²>, the repulsion that keeps E-MPS particles apart).
     Not antisymmetric pair by pair: momentum is conserved to the correction's size only."""
     _gradient(x, p, start, index, re, n0, active, form, out, include, (0,), correct)
+
+
+def pressure_gradient_and_laplacian(x, p, f, start, index, re, n0, lam0, active, form,
+                                    out, lap_out, include=None, f_include=None,
+                                    correct=None) -> None:
+    """<∇P>_i into ``out`` (as :func:`pressure_gradient`, or with ``correct`` as
+    :func:`corrected_pressure_gradient`) and <∇²f>_i = 2d/(λ0 n0) Σ_j (f_j - f_i) w_ij into
+    ``lap_out`` (as :func:`laplacian` at the same radius re, over the neighbours where
+    ``f_include``) in one pass over the list: each pair's distance and weight serve both.
+    A masked gradient takes the same mask (``include`` is ``f_include`` or None).
+    ``f`` and ``lap_out`` are (n, d). The sums are those of the two kernels up to
+    round-off (w = (re - r)/r for re/r - 1)."""
+    corrected, corr = ((), _NO_MASK) if correct is None else ((0,), correct)
+    _gradient(x, p, start, index, re, n0, active, form, out, include, corrected, corr,
+              laplacian=(f, f_include, lam0, lap_out))
 
 
 @njit(**FAST)
@@ -298,5 +351,6 @@ def laplacian(x, f, start, index, re, n0, lam0, active, out, include=None):
 
 _NO_MASK = np.ones(1, dtype=np.bool_)
 _NO_PRESSURE = np.zeros(1)
+_NO_VECTOR = np.zeros((1, 3))
 #: DIMS[d]: a tuple of length d, the argument that compiles a kernel for d dimensions
 DIMS = tuple((0,) * k for k in range(5))

@@ -29,6 +29,10 @@ Defaults and why:
 - ``dummy_pressure = "wall"``: in the pressure gradient (and smoothing) each dummy particle
   carries its nearest wall particle's pressure, so a fluid particle next to a wall has a
   full neighbourhood; ``"none"`` leaves dummies out (they count in n only, always).
+- ``fuse_viscosity = False``: the seed's step evaluates ν <lap u> at (r^k, u^k) in a pass of
+  its own; True evaluates it in the pressure-gradient pass of the step before, at (r*, u*),
+  which saves a pass (E-MPS with the MPS Laplacian at re_lap = re; they differ by
+  ν <lap u'>, u' the pressure correction: ``mps_core.schemes.base``).
 - ``gravity_ramp = 0``: seconds over which gravity rises smoothly from 0, to settle a fluid
   at rest without acoustic ringing (E-MPS); 0 for transient cases such as a dam break.
 - ``rebuild = "step"``: neighbour list (and bucket reordering in 'direct' mode) every step;
@@ -83,6 +87,9 @@ class Params:
 
     # E-MPS
     smoothing: float = 0.0  #: pressure smoothing weight s in [0, 1] ("E-MPS smoothed")
+    #: the viscous term evaluated in the pressure-gradient pass of the step before, at
+    #: (r*, u*): one pair pass fewer per step (mps_core.schemes.base)
+    fuse_viscosity: bool = False
 
     # SI-MPS
     alpha: float = 0.05  #: Tanaka-Masunaga weight of the density-deviation source
@@ -176,6 +183,17 @@ class Params:
             if getattr(self, name) not in OPERATORS:
                 raise ValueError(f"unknown {name} operator {getattr(self, name)!r}; "
                                  f"known: {sorted(OPERATORS)}")
+        if self.fuse_viscosity:
+            if self.laplacian != "mps" or not OPERATORS[self.gradient].fuses_laplacian:
+                raise ValueError(
+                    "fuse_viscosity needs the MPS Laplacian and an MPS gradient that "
+                    f"fuses it (laplacian 'mps'; gradient 'mps' or 'mps_corrected'), got "
+                    f"laplacian {self.laplacian!r}, gradient {self.gradient!r}")
+            if not math.isclose(self.re_lap, self.re, rel_tol=1e-12):
+                raise ValueError(
+                    f"fuse_viscosity needs the Laplacian's radius equal to re (one weight "
+                    f"for both operators), got re_lap_factor {self.re_lap / self.l0:g} and "
+                    f"re_factor {self.re_factor:g}")
 
     # derived values -----------------------------------------------------------------------
     @property

@@ -7,6 +7,12 @@ A step (driven by :class:`mps_core.simulation.Simulation`) is, in the seed's pha
 3. *pressure*: n* from r*, then P by the scheme (EOS or PPE)       (:meth:`Scheme.pressure`)
 4. *pressure gradient*: u' = -dt/ρ <grad P>, u = u* + u', r = r* + dt u'
 
+With ``Params.fuse_viscosity`` the pass of phase 4 also evaluates <lap u*> at r* (the same
+pairs and weights, :func:`mps_core.operators.pressure_gradient_and_laplacian`), and phase 1
+of the next step uses it instead of <lap u^{k+1}> at r^{k+1}: one pair pass fewer per
+step. The two differ by ν <lap u'> (u' the pressure correction, O(dt)) and by the positions'
+dt u' (O(dt²)); where no pressure acts (u' = 0) they are the same term.
+
 A scheme subclasses :class:`Scheme`, fills in :meth:`Scheme.pressure` and the gradient form,
 and registers itself with ``@register_scheme("name")``. Particle roles: FLUID moves;
 FLUID, WALL, RIGID and BUFFER carry pressure; DUMMY counts in the number density and has
@@ -31,6 +37,10 @@ from mps_core.schemes import kernels
 from mps_core.schemes.operator_sets import OperatorContext, get_operator_set
 
 SCHEMES: dict[str, type[Scheme]] = {}
+#: ``Particles.extra`` key of <lap u> at (r*, u*) from the last pressure-gradient pass, the
+#: next step's viscous term with ``Params.fuse_viscosity`` (follows the particles through
+#: reordering, migration and checkpoints like every extra)
+FUSED_LAPLACIAN = "laplacian_u_star"
 
 
 def register_scheme(name: str):
@@ -142,10 +152,16 @@ class Scheme:
     # pieces ---------------------------------------------------------------------------
     def viscosity_and_gravity(self, particles, st: StepState, dt: float,
                               time: float = 0.0) -> None:
-        """u* = u + dt (ν lap u + g); r* = r + dt u* (viscosity phase)."""
+        """u* = u + dt (ν lap u + g); r* = r + dt u* (viscosity phase). With
+        ``Params.fuse_viscosity`` the Laplacian is the one the last pressure-gradient pass
+        left in ``particles.extra`` (:data:`FUSED_LAPLACIAN`), and is computed here only
+        when there is none (the first step, a state without it)."""
         p = self.params
         lap = self._vector_work(particles.size, particles.dim)
-        if p.nu > 0.0:
+        fused = particles.extra.get(FUSED_LAPLACIAN) if p.fuse_viscosity else None
+        if p.nu > 0.0 and fused is not None and fused.shape == lap.shape:
+            lap = fused
+        elif p.nu > 0.0:
             st.ops.x = particles.x
             if self.laplacian_ops.laplacian_needs_full:
                 self.mark_full(particles, st)  # n of the last pressure phase
@@ -182,7 +198,17 @@ class Scheme:
             ops = replace(ops, include=None)
         else:
             self.refresh(particles, ("p",))  # the neighbours' P
-        self.gradient_ops.gradient(ops, particles.p, st.moving, self.gradient_form, grad)
+        if self.params.fuse_viscosity and self.params.nu > 0.0:
+            # the next step's <lap u> at (r*, u*) in the same pass (u* of the ghosts: the
+            # refresh after the predictor, or after the collisions)
+            lap = particles.extra.get(FUSED_LAPLACIAN)
+            if lap is None or lap.shape != grad.shape:
+                lap = particles.extra[FUSED_LAPLACIAN] = np.zeros_like(grad)
+            self.gradient_ops.gradient_and_laplacian(ops, particles.p, st.moving,
+                                                     self.gradient_form, grad, particles.v,
+                                                     st.ops.include, lap)
+        else:
+            self.gradient_ops.gradient(ops, particles.p, st.moving, self.gradient_form, grad)
         #: max |dt u'| of the owned particles: how far the correction moved them (the
         #: driver carries its list's rebuild bound across it, :mod:`mps_core.skin`)
         self.correction_move = kernels.correction(particles.x, particles.v, grad,

@@ -105,6 +105,15 @@ class OperatorSet:
         """out[i, c] = <lap f_c>_i for ``f[n, c]`` (0 where not active)."""
         raise NotImplementedError
 
+    #: :meth:`gradient_and_laplacian` exists (``Params.fuse_viscosity`` needs it)
+    fuses_laplacian = False
+
+    def gradient_and_laplacian(self, ctx: OperatorContext, p, active, form: int, out,
+                               f, f_include, lap_out) -> None:
+        """:meth:`gradient` into ``out`` and the MPS Laplacian of ``f[n, d]`` at re (over
+        the neighbours where ``f_include``) into ``lap_out``, in one pass."""
+        raise NotImplementedError
+
     def divergence(self, ctx: OperatorContext, u, active, out) -> None:
         """out[i] = <div u>_i for ``u[n, d]``."""
         raise NotImplementedError
@@ -120,10 +129,21 @@ class MPSOperators(OperatorSet):
     """Original MPS operators (gradient forms 0: P_i + P_j, 1: P_j - min P)."""
 
     symmetric_poisson = True
+    fuses_laplacian = True
 
     def gradient(self, ctx, p, active, form, out):
         mps_ops.pressure_gradient(ctx.x, p, ctx.start, ctx.index, ctx.re, ctx.n0, active,
                                   int(form), out, include=ctx.include)
+
+    def _correct(self, ctx, active):
+        """The rows whose gradient is corrected (None: the plain gradient)."""
+        return None
+
+    def gradient_and_laplacian(self, ctx, p, active, form, out, f, f_include, lap_out):
+        mps_ops.pressure_gradient_and_laplacian(
+            ctx.x, p, f, ctx.start, ctx.index, ctx.re, ctx.n0, ctx.lam0, active, int(form),
+            out, lap_out, include=ctx.include, f_include=f_include,
+            correct=self._correct(ctx, active))
 
     def laplacian(self, ctx, f, active, out):
         mps_ops.laplacian(ctx.x, f, ctx.start, ctx.index, ctx.re_lap, ctx.n0_lap, ctx.lam0,
@@ -153,11 +173,13 @@ class CorrectedMPSOperators(MPSOperators):
 
     gradient_needs_full = True
 
+    def _correct(self, ctx, active):
+        return active if ctx.full is None else active & ctx.full
+
     def gradient(self, ctx, p, active, form, out):
-        correct = active if ctx.full is None else active & ctx.full
         mps_ops.corrected_pressure_gradient(ctx.x, p, ctx.start, ctx.index, ctx.re, ctx.n0,
-                                            active, int(form), correct, out,
-                                            include=ctx.include)
+                                            active, int(form), self._correct(ctx, active),
+                                            out, include=ctx.include)
 
 
 def _import_optional(name: str):

@@ -23,6 +23,8 @@ Measured (a = 0.1 m; lag, largest shifted error, unshifted errors at T = 0.832, 
 
     E-MPS  2D a/20   0.26   1.7 %   +14.4 +17.5 +14.9 +12.3 %   T=3: +9.0 %
     SI-MPS 2D a/20   0.26   2.4 %   +12.0 +18.0 +15.7 +12.5 %   T=3: +10.4 %
+    E-MPS  2D a/20, fuse_viscosity
+                     0.26   1.7 %   +14.4 +17.5 +14.3 +13.7 %
     E-MPS  3D a/8    0.22   4.1 %   +8.9 +16.6 +16.0 +12.7 %    T=3: +9.0 %
     SI-MPS 3D a/8    0.19   3.2 %   +8.2 +13.0 +12.5 +7.8 %     T=3: +5.6 %
 """
@@ -87,9 +89,11 @@ def check_front(ts, zs, name):
     assert np.all(rel > 0.0) and np.all(rel < 0.20), f"{name}: unshifted {rel}"
 
 
-@pytest.mark.parametrize("scheme", ["emps", "simps"])
-def test_dam_break_2d_surge_front_follows_martin_moyce(scheme):
-    ts, zs, sim = surge_front(2, 0.1, 20, scheme=scheme)
+@pytest.mark.parametrize("scheme,kw", [("emps", {}), ("simps", {}),
+                                       ("emps", dict(fuse_viscosity=True))],
+                         ids=["emps", "simps", "emps_fused_viscosity"])
+def test_dam_break_2d_surge_front_follows_martin_moyce(scheme, kw):
+    ts, zs, sim = surge_front(2, 0.1, 20, scheme=scheme, **kw)
     check_front(ts, zs, scheme)
 
 

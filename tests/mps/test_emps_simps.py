@@ -58,7 +58,11 @@ def test_registries_hold_the_schemes_and_operator_sets():
 
 @pytest.mark.parametrize("bad", [dict(scheme="isph"), dict(gradient="fem"), dict(dim=4),
                                  dict(g=(0.0, 0.0, -9.81)), dict(smoothing=1.5),
-                                 dict(rebuild="auto", skin=0.0), dict(solver="gmres")])
+                                 dict(rebuild="auto", skin=0.0), dict(solver="gmres"),
+                                 dict(fuse_viscosity=True, laplacian="lsmps"),
+                                 dict(fuse_viscosity=True, gradient="lsmps"),
+                                 dict(fuse_viscosity=True, re_lap_factor=3.1),
+                                 dict(fuse_viscosity=True, scheme="simps")])
 def test_params_refuse_unknown_names_and_bad_values(bad):
     with pytest.raises(ValueError):
         Params(l0=0.01, **bad)
@@ -358,11 +362,14 @@ def test_instability_stops_with_step_time_and_particle(what):
     assert words[what] in str(err.value)
 
 
-@pytest.mark.parametrize("scheme,rebuild", [("emps", "step"), ("emps", "auto"),
-                                            ("simps", "step"), ("simps", "auto")])
-def test_restart_from_state_dict_continues_bit_for_bit(scheme, rebuild):
+@pytest.mark.parametrize("scheme,rebuild,fuse", [("emps", "step", False),
+                                                 ("emps", "auto", False),
+                                                 ("emps", "auto", True),
+                                                 ("simps", "step", False),
+                                                 ("simps", "auto", False)])
+def test_restart_from_state_dict_continues_bit_for_bit(scheme, rebuild, fuse):
     steps = 40
-    pt, params = small_dam(scheme, rebuild=rebuild, skin=0.2)
+    pt, params = small_dam(scheme, rebuild=rebuild, skin=0.2, fuse_viscosity=fuse)
     ref = Simulation(copy.deepcopy(pt), params)
     for _ in range(steps):
         ref.step()
@@ -380,6 +387,49 @@ def test_restart_from_state_dict_continues_bit_for_bit(scheme, rebuild):
     oa, ob = np.argsort(a.gid), np.argsort(b.gid)
     for f in ("x", "v", "p", "n", "kind"):
         assert np.array_equal(getattr(a, f)[oa], getattr(b, f)[ob]), f
+
+
+def _loose_shear_layer(spacing=1.5):
+    """A 2D fluid block on a lattice of ``spacing`` l0 (n* far below n0: P = 0 by the EOS
+    clip, so the pressure correction u' is 0), over a row of wall particles and a row of
+    dummies at the same spacing, sheared: u_x = U z / H."""
+    l0 = 0.01
+    s = spacing * l0
+    xs = np.arange(14) * s
+    fluid = np.array([(x, (k + 1) * s) for k in range(8) for x in xs])
+    wall = np.array([(x, 0.0) for x in xs])
+    dummy = np.array([(x, -s) for x in xs])
+    pt = Particles.from_positions(np.vstack([fluid, wall, dummy]),
+                                  np.repeat(np.array([FLUID, WALL, DUMMY], dtype=np.int8),
+                                            [len(fluid), len(wall), len(dummy)]))
+    f = pt.kind == FLUID
+    pt.v[f, 0] = 0.5 * pt.x[f, 1] / (8 * s)
+    return pt, l0
+
+
+def test_fused_viscosity_is_the_viscosity_phase_where_no_pressure_acts():
+    """With P = 0 everywhere the pressure correction is 0, so the Laplacian of u* at r* from
+    the gradient pass (``fuse_viscosity``) is the next step's <lap u> at r: the fused run
+    follows the seed's step to round-off, and its viscosity is real (the wall row slows the
+    sheared layer well beyond round-off against an inviscid run)."""
+    runs = {}
+    for name, kw in (("split", {}), ("fused", dict(fuse_viscosity=True)),
+                     ("inviscid", dict(nu=0.0))):
+        pt, l0 = _loose_shear_layer()
+        params = Params(l0=l0, dim=2, nu=kw.pop("nu", 2e-3), g=(0.0, 0.0), c=5.0,
+                        collision=False, **kw)
+        sim = Simulation(pt, params)
+        for _ in range(60):
+            sim.step()
+        p = sim.particles
+        assert np.all(p.p == 0.0)  # no pressure acted
+        o = np.argsort(p.gid)
+        runs[name] = (p.x[o], p.v[o])
+    (xs, vs), (xf, vf), (_, v_inviscid) = runs["split"], runs["fused"], runs["inviscid"]
+    slowed = np.abs(vs - v_inviscid).max()
+    assert slowed > 1e-3  # m/s: the viscous term acted (U = 0.5 m/s)
+    np.testing.assert_allclose(vf, vs, rtol=0.0, atol=1e-11 * slowed)
+    np.testing.assert_allclose(xf, xs, rtol=0.0, atol=1e-12)
 
 
 def test_kernels_run_without_jit(tmp_path):

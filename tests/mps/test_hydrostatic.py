@@ -34,6 +34,14 @@ E-MPS smoothed 1.014 (slope 1.028), raw E-MPS 1.001; 3D smoothed 1.003. At l0 = 
 the corrected interior is within 1 % but the four layers next to the floor read 1.02-1.17
 (1.081 on the probe at 0.5-0.8 s, 1.033 once settled at 7.7-8.0 s): a wall-layer excess
 the correction does not reach (docs/verification_mps.md).
+
+With ``fuse_viscosity`` (the viscous term of a step from the gradient pass of the step
+before, at (r*, u*)) E-MPS smoothed reads 0.990 (the seed's step: 0.979). The two steps
+differ by ν <lap u'>, u' = -dt ∇P/ρ the pressure correction: at rest u' ≈ -dt g on the
+fluid and 0 on the walls, so on the fluid row next to a wall the difference is
+2d/(λ0 n0) Σ_wall w ν dt g / l0² = 0.18 ν / (c l0) of g (2D; 0.19 in 3D; dt = 0.2 l0 / c):
+0.9 % here (ν = 1e-2, c = 19.8 m/s, l0 = 0.01 m), 1e-5 for water at l0 = 1 mm and
+c = 20 m/s. At ν = 1e-3 the two steps read 1.0117 and 1.0118.
 """
 
 from __future__ import annotations
@@ -62,7 +70,8 @@ def settle(dim, l0, depth, width, t_settle, t_end, **kw):
     / sqrt(g H)), ``slope`` (fitted -dP/dz / ρ g below 3/4 H), ``noise`` (rms of P - ρ g
     (H - z) below 3/4 H, / ρ g H), ``sim``."""
     kw.setdefault("c", sound_speed_for_depth(depth))
-    params = Params(l0=l0, dim=dim, nu=1e-2, gravity_ramp=0.1, rebuild="auto", skin=0.2, **kw)
+    kw.setdefault("nu", 1e-2)
+    params = Params(l0=l0, dim=dim, gravity_ramp=0.1, rebuild="auto", skin=0.2, **kw)
     sim = Simulation(hydrostatic_tank(width, depth, l0, params.re_max, dim=dim), params)
     n_fluid = sim.fluid_count
     sim.run(t_settle)
@@ -95,6 +104,8 @@ CASES_2D = [
     # the corrective matrix on the gradient (gradient = "mps_corrected"): 1.014
     ("emps_smoothed_corrected", dict(scheme="emps", smoothing=0.5, gradient="mps_corrected"),
      0.02),
+    # the viscous term from the gradient pass of the step before (fuse_viscosity): 0.990
+    ("emps_smoothed_fused", dict(scheme="emps", smoothing=0.5, fuse_viscosity=True), 0.03),
 ]
 
 

@@ -12,6 +12,7 @@ from mps_core.operators import (
     laplacian,
     number_density,
     pressure_gradient,
+    pressure_gradient_and_laplacian,
     reference_values,
 )
 from mps_core.particles import Particles
@@ -349,3 +350,43 @@ def test_corrected_gradient_is_the_mps_gradient_on_the_lattice_and_where_not_cor
     corrected_pressure_gradient(p.x, pres, nl.start, nl.index, re, n0, active, form, active,
                                 out)
     np.testing.assert_allclose(out[corner], ref[corner], rtol=1e-9)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("form", [0, 1, 2])
+def test_fused_gradient_and_laplacian_are_the_two_passes(dim, form):
+    """One pass for <∇P> (plain, masked, corrected) and the MPS Laplacian of a vector field
+    at re gives what the two kernels give apart, to round-off, on a jittered lattice with
+    dummy-like neighbours masked out of the Laplacian and inactive rows."""
+    rng = np.random.default_rng(7)
+    p, nl, re, n0, _ = _gradient_case(dim, 0.3)
+    _, lam0 = reference_values(0.1, re, dim)
+    n = p.size
+    pres = rng.uniform(0.0, 1.0e3, n)
+    u = rng.normal(size=(n, dim))
+    include = rng.uniform(size=n) > 0.1
+    active = rng.uniform(size=n) > 0.1
+    lap_ref = np.zeros((n, dim))
+    laplacian(p.x, u, nl.start, nl.index, re, n0, lam0, active, lap_ref, include=include)
+    assert np.abs(lap_ref).max() > 1.0  # a real Laplacian to compare
+    for grad_mask, correct in ((None, None), (include, None), (None, active)):
+        ref = np.zeros((n, dim))
+        if correct is None:
+            pressure_gradient(p.x, pres, nl.start, nl.index, re, n0, active, form, ref,
+                              include=grad_mask)
+        else:
+            corrected_pressure_gradient(p.x, pres, nl.start, nl.index, re, n0, active, form,
+                                        correct, ref, include=grad_mask)
+        grad = np.full((n, dim), np.nan)
+        lap = np.full((n, dim), np.nan)
+        pressure_gradient_and_laplacian(p.x, pres, u, nl.start, nl.index, re, n0, lam0,
+                                        active, form, grad, lap, include=grad_mask,
+                                        f_include=include, correct=correct)
+        scale = np.abs(ref).max()
+        np.testing.assert_allclose(grad, ref, rtol=1e-10, atol=1e-12 * scale)
+        np.testing.assert_allclose(lap, lap_ref, rtol=1e-10,
+                                   atol=1e-12 * np.abs(lap_ref).max())
+    with pytest.raises(ValueError, match="one array"):  # two masks: not one pass's gather
+        pressure_gradient_and_laplacian(p.x, pres, u, nl.start, nl.index, re, n0, lam0,
+                                        active, form, grad, lap, include=include.copy(),
+                                        f_include=include)

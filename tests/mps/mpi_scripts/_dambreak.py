@@ -13,11 +13,14 @@ from mps_core.particles import FIELDS, FLUID, Particles
 #: variants: the production defaults (list every step); smoothing with lists kept between
 #: rebuilds, and a collision distance (0.95 l0) at which the model acts (hundreds of
 #: collisions, most in steps that keep the list: the n* recomputed after them is tested);
-#: a sound speed so low that the flow reaches it within a few steps
+#: a sound speed so low that the flow reaches it within a few steps. The collision variant
+#: also fuses the viscous term into the gradient pass (``fuse_viscosity``): the u* of the
+#: ghosts that pass reads are the ones the collisions left, and the fused Laplacian (an
+#: extra) travels through migration and the checkpoints
 VARIANTS = {
     "step": {},
     "auto_smoothed": {"smoothing": 0.5, "rebuild": "auto", "skin": 0.2,
-                      "collision_distance": 0.95},
+                      "collision_distance": 0.95, "fuse_viscosity": True},
     "too_slow_c": {"c": 0.6},
     "simps": {"scheme": "simps"},
     "thrown": {"rebuild": "auto", "skin": 0.2},
