@@ -18,7 +18,8 @@ alternates runs whose list builds use the fill choice, or always one fill loop
 alternates runs with the viscous term in its own pass (the seed's step) and fused into
 the pressure-gradient pass (``Params.fuse_viscosity``); a fused run starts each block from
 its state with the Laplacian the seed's step would compute there as the carried one, so
-that every timed step is a fused step.
+that every timed step is a fused step. The run to the states uses the first viscous term
+given (a state of a fused run carries its Laplacian, which the split runs drop).
 
     python benchmarks/mps_developed_flow.py --resolution 40 --blocks 10 \\
         --out benchmarks/results/mps_developed_flow.json
@@ -54,7 +55,9 @@ def measure(args: argparse.Namespace) -> dict:
     # the run to the developed state on --run-threads (the kernels gather: the same
     # particles on any thread count), the timed blocks on one
     numba.set_num_threads(min(args.run_threads, numba.config.NUMBA_NUM_THREADS))
-    sim = Simulation(*dambreak_case(args.resolution, setup))
+    # the run to the states with the headline's viscous term (fused: a quarter faster)
+    sim = Simulation(*dambreak_case(args.resolution, setup,
+                                    args.viscosity.split(",")[0] == "fused"))
     n = sim.particles.size
     states = {}
     t0 = time.perf_counter()
@@ -75,8 +78,11 @@ def measure(args: argparse.Namespace) -> dict:
                 run = Simulation(*dambreak_case(args.resolution, setup, visc == "fused"))
                 if fill != "auto":
                     run.search.fill = FillChoice(fixed=fill == "branchless")
-                state = states[name]
-                if visc == "fused":  # the carried Laplacian: the seed's at the state
+                state = copy.deepcopy(states[name])
+                carried = state["extra"].pop(FUSED_LAPLACIAN, None)
+                if visc == "fused" and carried is not None:
+                    state["extra"][FUSED_LAPLACIAN] = carried  # the fused run's own
+                elif visc == "fused":  # the carried Laplacian: the seed's at the state
                     run.load_state_dict(copy.deepcopy(state))
                     pt, st = run.particles, run._state
                     lap = np.zeros_like(pt.v)

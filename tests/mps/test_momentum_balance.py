@@ -20,21 +20,23 @@ from mps_core.particles import FLUID
 from mps_core.simulation import Simulation
 
 
-def _blob(dim: int) -> tuple[Simulation, Params]:
+def _blob(dim: int, fuse: bool = False) -> tuple[Simulation, Params]:
     l0 = 0.01
     hi = [0.12, 0.12] if dim == 2 else [0.08, 0.08, 0.08]
     parts = fluid_block([0.0] * dim, hi, l0)
     rng = np.random.default_rng(7)
     parts.x += rng.uniform(-0.3, 0.3, parts.x.shape) * l0  # close pairs: forces, collisions
     parts.v[:] = rng.normal(0.0, 0.05, parts.v.shape)  # and collisions happen
-    params = Params(l0=l0, dim=dim, c=5.0, nu=1e-3, collision=True,
+    params = Params(l0=l0, dim=dim, c=5.0, nu=1e-3, collision=True, fuse_viscosity=fuse,
                     domain_lo=[-1.0] * dim, domain_hi=[1.0] * dim)
     return Simulation(parts, params), params
 
 
+@pytest.mark.parametrize("fuse", [False, True], ids=["split", "fused_viscosity"])
 @pytest.mark.parametrize("dim", [2, 3])
-def test_emps_momentum_changes_only_by_gravity(dim):
-    sim, params = _blob(dim)
+def test_emps_momentum_changes_only_by_gravity(dim, fuse):
+    """(With ``fuse_viscosity`` the viscous term pairs u*_j - u*_i at r*: as antisymmetric.)"""
+    sim, params = _blob(dim, fuse)
     mass = params.particle_mass()
     p0 = mass * sim.particles.v.sum(axis=0)
     total_mass = mass * sim.fluid_count
