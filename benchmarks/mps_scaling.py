@@ -54,7 +54,7 @@ DEFAULT_OUT = ROOT / "benchmarks" / "results" / "mps_scaling.json"
 
 
 def _case(resolution: int, breadth_cells: int, threads: int, scheme: str = "emps",
-          rebuild: str = "step"):
+          rebuild: str = "step", fused: bool = False):
     from mps_core.geometry import dam_break
     from mps_core.params import Params, sound_speed_for_depth
 
@@ -65,7 +65,7 @@ def _case(resolution: int, breadth_cells: int, threads: int, scheme: str = "emps
     check = dict(rebuild_check="relative") if rebuild == "relative" else {}
     params = Params(l0=l0, dim=3, c=sound_speed_for_depth(2 * a), threads=threads,
                     scheme=scheme, rebuild="auto" if rebuild == "relative" else rebuild,
-                    skin=skin, **check)
+                    skin=skin, fuse_viscosity=fused, **check)
     parts = dam_break(a, l0, params.re_max, dim=3, tank_length=4.5 * a,
                       breadth=breadth_cells * l0)
     return parts, params

@@ -75,17 +75,17 @@ def worker(args: argparse.Namespace) -> dict | None:
     comm = get_comm()
     rank, size = comm.Get_rank(), comm.Get_size()
     parts, params = _case(args.resolution, args.breadth_cells, args.threads, args.scheme,
-                          args.rebuild)
+                          args.rebuild, args.fuse_viscosity)
     n = parts.size
     serial = None
     if rank == 0:
         serial = Simulation(*_case(args.resolution, args.breadth_cells, args.threads,
-                                   args.scheme, args.rebuild))
+                                   args.scheme, args.rebuild, args.fuse_viscosity))
     par = ParallelSimulation(parts, params, comm=comm)
     twin = None
     if args.ceiling:  # every rank's own serial copy, for the blocks of independent runs
         twin = Simulation(*_case(args.resolution, args.breadth_cells, args.threads,
-                                 args.scheme, args.rebuild))
+                                 args.scheme, args.rebuild, args.fuse_viscosity))
 
     def serial_block(steps: int) -> float:
         t = 0.0
@@ -178,6 +178,7 @@ def worker(args: argparse.Namespace) -> dict | None:
         else:
             ceiling["same_time_twin"] = bool(twin.time == par.time)
     return {"particles": n, "ranks": size, "scheme": args.scheme, "rebuild": args.rebuild,
+            "fuse_viscosity": bool(args.fuse_viscosity),
             "warmup": args.warmup, "blocks": args.blocks, "block_steps": args.block,
             "serial_s_per_step": float(ts.sum() / (args.blocks * args.block)),
             "parallel_s_per_step": float(tp.sum() / (args.blocks * args.block)),
@@ -239,6 +240,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1, help="numba threads per rank")
     p.add_argument("--scheme", default="emps", choices=["emps", "simps"])
     p.add_argument("--rebuild", default="step", choices=["step", "auto", "relative"])
+    p.add_argument("--fuse-viscosity", action="store_true",
+                   help="E-MPS with the viscous term in the gradient pass (Params.fuse_viscosity)")
     p.add_argument("--warmup", type=int, default=5)
     p.add_argument("--blocks", type=int, default=20)
     p.add_argument("--block", type=int, default=5, help="steps per block")
