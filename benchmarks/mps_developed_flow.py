@@ -83,13 +83,11 @@ def measure(args: argparse.Namespace) -> dict:
                 if visc == "fused" and carried is not None:
                     state["extra"][FUSED_LAPLACIAN] = carried  # the fused run's own
                 elif visc == "fused":  # the carried Laplacian: the seed's at the state
-                    run.load_state_dict(copy.deepcopy(state))
-                    pt, st = run.particles, run._state
-                    lap = np.zeros_like(pt.v)
-                    st.ops.x = pt.x
-                    run.scheme.laplacian_ops.laplacian(st.ops, pt.v, st.moving, lap)
-                    pt.extra[FUSED_LAPLACIAN] = lap
-                    state = copy.deepcopy(run.state_dict())
+                    run.load_state_dict(state)  # (copies the arrays in)
+                    lap = np.zeros_like(run.particles.v)
+                    run.scheme.velocity_laplacian(run.particles, run._state, lap)
+                    run.particles.extra[FUSED_LAPLACIAN] = lap
+                    state = run.state_dict()  # (copies the arrays out)
                 key = name + ("" if fill == "auto" else f"_{fill}") + (
                     "" if visc == "split" else f"_{visc}")
                 runs[key] = (run, state)

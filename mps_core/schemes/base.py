@@ -162,13 +162,18 @@ class Scheme:
         if p.nu > 0.0 and fused is not None and fused.shape == lap.shape:
             lap = fused
         elif p.nu > 0.0:
-            st.ops.x = particles.x
-            if self.laplacian_ops.laplacian_needs_full:
-                self.mark_full(particles, st)  # n of the last pressure phase
-            self.laplacian_ops.laplacian(st.ops, particles.v, st.moving, lap)
+            self.velocity_laplacian(particles, st, lap)
         else:
             lap[:] = 0.0
         kernels.predictor(particles.x, particles.v, lap, p.gravity_at(time), p.nu, dt, st.moving)
+
+    def velocity_laplacian(self, particles, st: StepState, out: np.ndarray) -> None:
+        """out = <lap u> of the moving particles at the present positions (the viscosity
+        phase's own pass; with ``fuse_viscosity`` only where no carried one exists)."""
+        st.ops.x = particles.x
+        if self.laplacian_ops.laplacian_needs_full:
+            self.mark_full(particles, st)  # n of the last pressure phase
+        self.laplacian_ops.laplacian(st.ops, particles.v, st.moving, out)
 
     def number_density(self, particles, st: StepState, rows: np.ndarray | None = None,
                        contact_distance: float = 0.0,
