@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from mps_core.operators import number_density, reference_values
-from mps_core.particles import DUMMY, FLUID, WALL
+from mps_core.particles import DUMMY, FLUID, WALL, mark_owned
 from mps_core.schemes import kernels
 from mps_core.schemes.operator_sets import OperatorContext, get_operator_set
 
@@ -208,7 +208,9 @@ class Scheme:
             # refresh after the predictor, or after the collisions)
             lap = particles.extra.get(FUSED_LAPLACIAN)
             if lap is None or lap.shape != grad.shape:
-                lap = particles.extra[FUSED_LAPLACIAN] = np.zeros_like(grad)
+                # the particle set's own array: a rebuild reorders it in place, through
+                # the scratch the other fields share (a copy: +24 B per particle at peak)
+                lap = particles.extra[FUSED_LAPLACIAN] = mark_owned(np.zeros_like(grad))
             self.gradient_ops.gradient_and_laplacian(ops, particles.p, st.moving,
                                                      self.gradient_form, grad, particles.v,
                                                      st.ops.include, lap)
