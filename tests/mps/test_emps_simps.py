@@ -18,7 +18,7 @@ from mps_core.collision import collide
 from mps_core.neighbours import NeighbourSearch
 from mps_core.operators import number_density, reference_values
 from mps_core.params import Params, sound_speed_for_depth
-from mps_core.particles import DUMMY, FLUID, WALL, Particles
+from mps_core.particles import DUMMY, FLUID, WALL, Particles, is_owned
 from mps_core.schemes import (
     OPERATORS,
     SCHEMES,
@@ -28,6 +28,7 @@ from mps_core.schemes import (
     get_scheme,
 )
 from mps_core.schemes import kernels as sk
+from mps_core.schemes.base import FUSED_LAPLACIAN
 from mps_core.simulation import PHASES, InstabilityError, Simulation
 from mps_core.timestep import limits, stable_dt
 
@@ -430,6 +431,27 @@ def test_fused_viscosity_is_the_viscosity_phase_where_no_pressure_acts():
     assert slowed > 1e-3  # m/s: the viscous term acted (U = 0.5 m/s)
     np.testing.assert_allclose(vf, vs, rtol=0.0, atol=1e-11 * slowed)
     np.testing.assert_allclose(xf, xs, rtol=0.0, atol=1e-12)
+
+
+def test_carried_laplacian_is_reordered_in_place_by_every_rebuild():
+    """The fused step's carried <lap u*> is one of the particle set's own arrays, so a
+    rebuild permutes it in place through the scratch the other fields share (a copy of it
+    at each rebuild cost 24 B per particle at the peak), and it stays the Laplacian of the
+    particle in its row (a rebuild's reorder follows gid)."""
+    pt, params = small_dam("emps", rebuild="step", fuse_viscosity=True)
+    sim = Simulation(pt, params)
+    sim.step()
+    carried = sim.particles.extra[FUSED_LAPLACIAN]
+    assert is_owned(carried)
+    for _ in range(5):
+        before = dict(zip(sim.particles.gid.tolist(), carried.copy(), strict=True))
+        sim._rebuild()  # a reorder: every particle may take another row
+        now = sim.particles.extra[FUSED_LAPLACIAN]
+        assert now is carried  # permuted in place, not copied
+        assert all(np.array_equal(now[k], before[g])
+                   for k, g in enumerate(sim.particles.gid.tolist()))
+        sim.step()
+    assert sim.rebuilds >= 10 and np.abs(carried).max() > 0.0
 
 
 def test_kernels_run_without_jit(tmp_path):
