@@ -59,16 +59,21 @@ def measure(args: argparse.Namespace) -> dict:
     sim = Simulation(*dambreak_case(args.resolution, setup,
                                     args.viscosity.split(",")[0] == "fused"))
     n = sim.particles.size
-    states = {}
     t0 = time.perf_counter()
-    for _ in range(args.warmup):
-        sim.step()
-    states["collapse_start"] = copy.deepcopy(sim.state_dict())
-    while sim.time < args.t_developed:
-        sim.step()
-    states["developed"] = copy.deepcopy(sim.state_dict())
+    states = _stored_states(args, sim.params) if args.states else None
+    reused = states is not None
+    if not reused:
+        states = {}
+        for _ in range(args.warmup):
+            sim.step()
+        states["collapse_start"] = copy.deepcopy(sim.state_dict())
+        while sim.time < args.t_developed:
+            sim.step()
+        states["developed"] = copy.deepcopy(sim.state_dict())
+        if args.states:
+            _store_states(args, states)
     run_s = time.perf_counter() - t0
-    developed_step = sim.step_count
+    developed_step = int(states["developed"]["step"])
     numba.set_num_threads(1)
     # one run per state and fill loop, each with its own search (and fill choice)
     runs = {}
@@ -122,11 +127,50 @@ def measure(args: argparse.Namespace) -> dict:
     return dict(particles=n, resolution=args.resolution, l0=sim.params.l0,
                 rebuild_check=sim.params.rebuild_check, warmup_steps=args.warmup,
                 t_developed=args.t_developed, developed_step=developed_step,
-                run_to_developed_s=run_s, run_threads=args.run_threads,
+                run_to_developed_s=run_s, states_read_from=str(args.states) if reused
+                else None, run_threads=args.run_threads,
                 timed_threads=numba.get_num_threads(), blocks=args.blocks, block_steps=args.block,
                 states=out,
                 developed_over_collapse_start=dev["ns_per_particle_step"]
                 / start["ns_per_particle_step"])
+
+
+def _state_paths(args: argparse.Namespace) -> dict[str, Path]:
+    """The checkpoint files of the two states in ``--states`` (named by the case: the
+    resolution, the set-up, the warm-up steps and the developed time)."""
+    setup = "relative" if args.relative else "fast"
+    tag = f"a{args.resolution}_{setup}_w{args.warmup}_t{args.t_developed:g}"
+    return {name: Path(args.states) / f"{name}_{tag}.h5"
+            for name in ("collapse_start", "developed")}
+
+
+def _stored_states(args: argparse.Namespace, params) -> dict | None:
+    """The states of an earlier run with this case from ``--states``, or None where either
+    file is missing; a file of another case (its parameters differ) is an error."""
+    from mps_core.checkpoint import read_checkpoint
+
+    paths = _state_paths(args)
+    if not all(p.is_file() for p in paths.values()):
+        return None
+    states = {name: read_checkpoint(p) for name, p in paths.items()}
+    def case(d: dict) -> dict:  # either viscous term runs from either state
+        return {k: v for k, v in d.items() if k != "fuse_viscosity"}
+
+    for name, state in states.items():
+        if case(state["params"]) != case(params.to_dict()):
+            raise SystemExit(f"--states: {paths[name]} holds another case's parameters "
+                             "(remove it to run to the states again)")
+    return states
+
+
+def _store_states(args: argparse.Namespace, states: dict) -> None:
+    """Write the two states into ``--states`` (atomic checkpoints) for later runs."""
+    from mps_core.checkpoint import write_checkpoint
+
+    paths = _state_paths(args)
+    Path(args.states).mkdir(parents=True, exist_ok=True)
+    for name, state in states.items():
+        write_checkpoint(paths[name], state)
 
 
 def _headline_key(args: argparse.Namespace) -> str:
@@ -152,6 +196,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--viscosity", default="split",
                    help="viscous term to alternate: split (its own pass), fused "
                         "(Params.fuse_viscosity); comma-separated, the first is the headline")
+    p.add_argument("--states", type=Path, default=None,
+                   help="folder of the two states as checkpoints: read from it when an "
+                        "earlier run of this case left them there, else run to them and "
+                        "write them (the run to the developed state of 1.3 M particles "
+                        "takes over an hour)")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results"
                    / "mps_developed_flow.json")
     args = p.parse_args(argv)
