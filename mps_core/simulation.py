@@ -77,6 +77,16 @@ class StepLoop:
     def _refresh(self, particles: Particles, names) -> None:
         """Refresh the ghost rows of the named arrays (serial: no ghosts)."""
 
+    #: the ghosts' x and v are those of r*, u* (the end-of-step refresh was left out: the
+    #: next predictor reads no neighbour); refreshed before anything reads them
+    _ghosts_stale = False
+
+    def _refresh_stale_ghosts(self, particles: Particles) -> None:
+        """The end-of-step refresh of the ghosts' u and r, where it was deferred."""
+        if self._ghosts_stale:
+            self._ghosts_stale = False
+            self._refresh(particles, ("x", "v"))
+
     def _nested_s(self) -> float:
         """Seconds of the timers that run inside a phase (halo refreshes, decomposition),
         which the phase's own timer leaves out (serial: none)."""
@@ -175,6 +185,7 @@ class StepLoop:
 
         t0, nested = clock(), self._nested_s()
         if self._state is None or p.rebuild == "step" or self._need_rebuild():
+            self._refresh_stale_ghosts(pt)  # a list built from the ghosts' r^k
             self._rebuild()
         st = self._state
         t1 = clock()
@@ -193,7 +204,11 @@ class StepLoop:
         t2 = clock()
         timers["other"] += t2 - t1
 
+        if self._ghosts_stale and self.scheme.predictor_reads_neighbours(pt):
+            self._refresh_stale_ghosts(pt)
+            t2 = clock()
         self.scheme.viscosity_and_gravity(pt, st, dt, self.time)
+        self._ghosts_stale = False  # the refresh below sends u*, r*
         self._skin_carry = math.inf  # the particles moved: the next test runs
         t3 = clock()
         timers["viscosity"] += t3 - t2
@@ -250,7 +265,10 @@ class StepLoop:
         self._carry_skin_bound(self.scheme.correction_move)
         t8 = clock()
         timers["pressure_gradient"] += t8 - t7 - (self._nested_s() - nested)
-        self._refresh(pt, ("x", "v"))  # u^{k+1}, r^{k+1}: the next step's viscosity reads them
+        if self.scheme.predictor_reads_neighbours(pt):
+            self._refresh(pt, ("x", "v"))  # u^{k+1}, r^{k+1}: the next viscosity pass reads them
+        else:  # the next predictor reads no neighbour: refreshed only if a rebuild comes first
+            self._ghosts_stale = True
         t9 = clock()
 
         self.time += dt
@@ -469,6 +487,7 @@ class Simulation(StepLoop):
     def load_state_dict(self, state: dict) -> None:
         """Restore :meth:`state_dict` output (arrays copied in)."""
         self._check_state(state)
+        self._ghosts_stale = False
         arrays = state["particles"]
         pt = self.particles
         for f in FIELDS:

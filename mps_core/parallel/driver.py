@@ -516,6 +516,7 @@ class ParallelSimulation(StepLoop):
         restart in 'auto' mode rebuilds the list of the uninterrupted run without moving
         anyone)."""
         pt = self.particles
+        self._refresh_stale_ghosts(pt)  # a resort builds the list from the ghosts as they are
         # the old list is written over by the new one (and sizes its one-pass build)
         spare = None if self._state is None else NeighbourList(
             self._state.start, self._state.index, self.params.list_radius)
@@ -904,6 +905,7 @@ class ParallelSimulation(StepLoop):
         them on a fresh partition; in 'auto' mode the lists of the last build are rebuilt
         at once, as in :meth:`Simulation.load_state_dict`."""
         self._check_state(state)
+        self._ghosts_stale = False  # a decomposition makes the ghosts anew
         arrays = state["particles"]
         full = Particles(**{f: np.ascontiguousarray(arrays[f]) for f in FIELDS})
         full.extra = {k: np.ascontiguousarray(v) for k, v in state["extra"].items()

@@ -158,14 +158,29 @@ class Scheme:
         when there is none (the first step, a state without it)."""
         p = self.params
         lap = self._vector_work(particles.size, particles.dim)
-        fused = particles.extra.get(FUSED_LAPLACIAN) if p.fuse_viscosity else None
-        if p.nu > 0.0 and fused is not None and fused.shape == lap.shape:
+        fused = self.carried_laplacian(particles)
+        if p.nu > 0.0 and fused is not None:
             lap = fused
         elif p.nu > 0.0:
             self.velocity_laplacian(particles, st, lap)
         else:
             lap[:] = 0.0
         kernels.predictor(particles.x, particles.v, lap, p.gravity_at(time), p.nu, dt, st.moving)
+
+    def carried_laplacian(self, particles) -> np.ndarray | None:
+        """The <lap u*> the last pressure-gradient pass left for this step's predictor
+        (``fuse_viscosity``), or None where the predictor computes its own."""
+        if not self.params.fuse_viscosity:
+            return None
+        lap = particles.extra.get(FUSED_LAPLACIAN)
+        return lap if lap is not None and lap.shape == particles.v.shape else None
+
+    def predictor_reads_neighbours(self, particles) -> bool:
+        """Whether the viscosity phase reads other particles (their u and r: the Laplacian
+        of u by its own pass). Not with ν = 0 nor with a carried Laplacian: the predictor
+        then moves each particle by its own values, and a distributed step need not
+        refresh the ghosts' u and r before it."""
+        return self.params.nu > 0.0 and self.carried_laplacian(particles) is None
 
     def velocity_laplacian(self, particles, st: StepState, out: np.ndarray) -> None:
         """out = <lap u> of the moving particles at the present positions (the viscosity

@@ -202,6 +202,24 @@ def test_two_layer_halo_decomposes_only_once_a_particle_has_moved_half_the_list_
     assert two_ranks["step"]["decompositions"] == two_ranks["step"]["rebuilds"]
 
 
+def test_fused_step_refreshes_the_ghosts_once_and_lists_still_see_them_current():
+    """With ``fuse_viscosity`` the next predictor reads no neighbour (the carried Laplacian),
+    so the step leaves out its closing refresh of the ghosts' u and r: a step without a
+    list rebuild refreshes x and v once (after the predictor), the seed's step twice; and a
+    list built at the start of a step (every step: ``rebuild = "step"``) first makes up for
+    the refresh, so every resort sees each ghost at its owner's x and v. Leaving that out
+    fails the first claim at once; the contract runs did not notice it (a stale ghost is
+    dt |u'| from its owner, and their lists came out the same)."""
+    result = run_mpi("stale_ghosts", 2, "step+fused", "thrown+fused", "thrown")
+    every, fused, split = result["step+fused"], result["thrown+fused"], result["thrown"]
+    for run in (every, fused, split):
+        assert run["current"] is True
+    assert every["resorts"] == every["after_deferral"] >= 100  # made up for before each
+    assert fused["quiet_steps"] >= 100 and fused["refreshes_per_quiet_step"] == [1]
+    assert split["refreshes_per_quiet_step"] == [2] and split["after_deferral"] == 0
+    assert fused["resorts"] > 0 and not split["fuse_viscosity"]
+
+
 def test_instability_stops_every_rank_with_the_serial_message(reference, two_ranks):
     messages = two_ranks["too_slow_c"]["messages"]
     assert messages == [reference["too_slow_c"]] * 2
