@@ -87,6 +87,12 @@ class StepLoop:
             self._ghosts_stale = False
             self._refresh(particles, ("x", "v"))
 
+    def _start_speed(self, particles: Particles, st: StepState) -> float:
+        """The largest |u| of the moving particles over the ranks, for the step's dt (inf
+        where one is not finite)."""
+        vloc, _ = sk.max_speed(particles.v, st.moving)
+        return self._global_max(float(vloc) if np.isfinite(vloc) else np.inf)
+
     def _nested_s(self) -> float:
         """Seconds of the timers that run inside a phase (halo refreshes, decomposition),
         which the phase's own timer leaves out (serial: none)."""
@@ -191,8 +197,7 @@ class StepLoop:
         t1 = clock()
         timers["neighbour"] += t1 - t0 - (self._nested_s() - nested)
 
-        vloc, _ = sk.max_speed(pt.v, st.moving)
-        vmax = self._global_max(float(vloc) if np.isfinite(vloc) else np.inf)
+        vmax = self._start_speed(pt, st)
         if not np.isfinite(vmax):
             self._check(phase="start of step")
         dt, self.dt_limit = stable_dt(p, vmax, self.scheme.explicit)

@@ -325,6 +325,10 @@ class ParallelSimulation(StepLoop):
         self._relative_s = 0.0
         self._fill = FillChoice()  # the list builds' fill loop
         self._move_local = -1.0  # the correction's largest move, until _check reduces it
+        #: (step, largest |u| of the owned fluid over the ranks) from the last check, which
+        #: the next step's dt takes instead of a reduction of its own; a change of u between
+        #: steps sets it to None (load_state_dict does)
+        self._checked_speed: tuple[int, float] | None = None
         self.method, self.threshold = method, float(threshold)
         if int(halo_layers) != halo_layers or halo_layers < 1:
             raise ValueError(f"halo_layers must be a positive integer, got {halo_layers!r}")
@@ -685,8 +689,23 @@ class ParallelSimulation(StepLoop):
         return float(allreduce_max(np.array([disp]), self.comm)[0]) > margin
 
     def _need_rebuild(self) -> bool:
-        """Any rank's largest displacement since the build over skin re / 2 (collective)."""
+        """Any rank's largest displacement since the build over skin re / 2 (collective).
+        Where the bound carried across the correction keeps the list (reduced by the last
+        check: the same number on every rank) and no balance check is due, every rank
+        knows the answer without a reduction: no list rebuild."""
+        p = self.params
+        if not self._balance_check and (p.skin == 0.0 or self._skin_carry <= p.skin * p.re_max):
+            return False
         return self._rebuild_due(0.0)[0]
+
+    def _start_speed(self, particles: Particles, st) -> float:
+        """The step's largest |u| over the ranks: the one the last check reduced (the
+        fastest owned fluid particle of every rank, the same set and velocities: a rebuild
+        and migration move rows and particles, not u), else by a reduction."""
+        checked, self._checked_speed = self._checked_speed, None
+        if checked is not None and checked[0] == self.step_count:
+            return checked[1]
+        return super()._start_speed(particles, st)
 
     def _rebuild_due(self, hits: float) -> tuple[bool, float]:
         """Collective: whether the list must be rebuilt (:meth:`_need_rebuild`) and the
@@ -787,6 +806,8 @@ class ParallelSimulation(StepLoop):
             fastest = [r[1] for r in reports if r[1] is not None]
             vmax, gid, pos = max(fastest, key=lambda f: (f[0], -f[1])) if fastest else \
                 (0.0, -1, None)
+            # the next step's dt reads it (u does not change until then)
+            self._checked_speed = (self.step_count, vmax) if fastest else None
             cn = vmax * self.dt / p.l0
             if cn > p.max_courant:
                 raise InstabilityError(
@@ -906,6 +927,7 @@ class ParallelSimulation(StepLoop):
         at once, as in :meth:`Simulation.load_state_dict`."""
         self._check_state(state)
         self._ghosts_stale = False  # a decomposition makes the ghosts anew
+        self._checked_speed = None
         arrays = state["particles"]
         full = Particles(**{f: np.ascontiguousarray(arrays[f]) for f in FIELDS})
         full.extra = {k: np.ascontiguousarray(v) for k, v in state["extra"].items()
