@@ -87,6 +87,13 @@ class StepLoop:
             self._ghosts_stale = False
             self._refresh(particles, ("x", "v"))
 
+    def _list_kept(self) -> bool:
+        """The list stands without a test: no skin (rebuilt only when the driver says), or
+        the bound carried across the correction within it (:mod:`mps_core.skin`; the same
+        number on every rank of a distributed run, reduced by the check)."""
+        p = self.params
+        return p.skin == 0.0 or self._skin_carry <= p.skin * p.re_max
+
     def _start_speed(self, particles: Particles, st: StepState) -> float:
         """The largest |u| of the moving particles over the ranks, for the step's dt (inf
         where one is not finite)."""
@@ -402,11 +409,7 @@ class Simulation(StepLoop):
         return self._need_rebuild(), hits
 
     def _need_rebuild(self) -> bool:
-        p = self.params
-        if p.skin == 0.0:
-            return False
-        limit = p.skin * p.re_max
-        if self._skin_carry <= limit:  # the bound carried across the correction
+        if self._list_kept():
             return False
         disp = sk.max_displacement(self.particles.x, self.particles.extra["x_build"],
                                    self._state.moving)

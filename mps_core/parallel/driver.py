@@ -693,8 +693,7 @@ class ParallelSimulation(StepLoop):
         Where the bound carried across the correction keeps the list (reduced by the last
         check: the same number on every rank) and no balance check is due, every rank
         knows the answer without a reduction: no list rebuild."""
-        p = self.params
-        if not self._balance_check and (p.skin == 0.0 or self._skin_carry <= p.skin * p.re_max):
+        if not self._balance_check and self._list_kept():
             return False
         return self._rebuild_due(0.0)[0]
 
@@ -719,23 +718,19 @@ class ParallelSimulation(StepLoop):
             self.timers["collectives"] += _time.perf_counter() - t0 - self._relative_s
 
     def _rebuild_decision(self, hits: float) -> tuple[bool, float]:
-        p = self.params
         forced = False
         if self._balance_check:
             self._balance_check = False
             load = np.array(self.comm.allgather(int(self.cost.load.sum())), dtype=float)
             if load.sum() > 0 and load.max() / load.mean() - 1.0 > self.threshold:
                 self._rebalance_now = forced = True  # rebalance on the measured loads
-        limit = p.skin * p.re_max
-        # the bound carried across the correction keeps the list without a pass (the
-        # same number on every rank: its parts were reduced)
-        carried = p.skin > 0.0 and self._skin_carry <= limit
+        kept = self._list_kept()  # no skin, or the carried bound keeps the list
         disp = 0.0
-        if p.skin > 0.0 and not forced and not carried:
+        if not forced and not kept:
             disp = sk.max_displacement(self.particles.x, self.particles.extra["x_build"],
                                        self._state.moving)
         disp, hits = allreduce_max(np.array([disp, float(hits)]), self.comm)
-        if forced or p.skin == 0.0 or carried:
+        if forced or kept:
             return forced, float(hits)
         # the relative test is collective over the owned rows: the serial test's number
         t0 = _time.perf_counter()

@@ -221,8 +221,8 @@ class Scheme:
         if self.params.fuse_viscosity and self.params.nu > 0.0:
             # the next step's <lap u> at (r*, u*) in the same pass (u* of the ghosts: the
             # refresh after the predictor, or after the collisions)
-            lap = particles.extra.get(FUSED_LAPLACIAN)
-            if lap is None or lap.shape != grad.shape:
+            lap = self.carried_laplacian(particles)
+            if lap is None:
                 # the particle set's own array: a rebuild reorders it in place, through
                 # the scratch the other fields share (a copy: +24 B per particle at peak)
                 lap = particles.extra[FUSED_LAPLACIAN] = mark_owned(np.zeros_like(grad))
