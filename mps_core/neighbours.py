@@ -346,7 +346,7 @@ def _slab_gap(v, lo, side, c):
 
 @njit(**FAST_INLINE)
 def _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2, trim, slabs, fill,
-              branchless, scratch, d):
+              branchless, scratch, flags, d):
     """Neighbours of bucket-sorted particle i: their number and, with ``fill``, their rows
     in ``scratch[:m]`` (grown when needed; returned with the count).
 
@@ -358,8 +358,10 @@ def _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2, trim, slabs,
     |x_j - x_i| <= h, the half chord of the search sphere over the row's (y, z) slab,
     h² = R² - gap_y² - gap_z²: a row the sphere misses is skipped, and about 40 % of the
     candidates go (re = 2.1 l0). The count is branch-free. The fill stores the hits behind
-    a branch, or with ``branchless`` stores every candidate and advances past the hits
-    (the same list; see :class:`FillChoice` for which is faster where). ``shape`` and
+    a branch, or with ``branchless`` writes the run's hit flags into ``flags`` (sized by
+    :func:`longest_run`; a longer run goes in pieces), then stores every candidate and
+    advances past the hits (the same list; see :class:`FillChoice` for which is faster
+    where). ``shape`` and
     ``off``: the grid's (a window's buckets and its first bucket in the whole grid,
     which the slab geometry is computed in)."""
     rz = 1 if d == 3 else 0
@@ -395,10 +397,15 @@ def _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2, trim, slabs,
                     grown = np.empty(2 * (m + e - a), dtype=np.int32)
                     grown[:m] = scratch[:m]
                     scratch = grown
-                if branchless:
-                    for j in range(a, e):
-                        scratch[m] = j
-                        m += (dist2_from(x, j, c0, c1, c2, d) < radius2) & (j != i)
+                if branchless:  # two loops: the flags' one runs without stores to wait on
+                    for a0 in range(a, e, flags.size):  # (one piece but for a stray key)
+                        e0 = min(e, a0 + flags.size)
+                        for j in range(a0, e0):
+                            flags[j - a0] = (dist2_from(x, j, c0, c1, c2, d) < radius2) \
+                                & (j != i)
+                        for j in range(a0, e0):
+                            scratch[m] = j
+                            m += flags[j - a0]
                 else:
                     for j in range(a, e):
                         if (dist2_from(x, j, c0, c1, c2, d) < radius2) & (j != i):
@@ -414,21 +421,22 @@ def _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2, trim, slabs,
 
 @njit(**FAST)
 def _scan_direct(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs, rows,
-                 branchless, start, index, fill, dims):
+                 branchless, run, start, index, fill, dims):
     """Count (fill=False: ``start[i + 1]``) or write (fill=True: at ``start[i]``) the
     neighbours of bucket-sorted particles (:func:`_scan_row`), in blocks of particles
     that share a scratch buffer. ``rows`` (empty: every row) masks the rows to list; the
-    others stay empty."""
+    others stay empty; ``run``: :func:`longest_run`."""
     d = len(dims)
     n = x.shape[0]
     nblocks = (n + _BLOCK - 1) // _BLOCK
     for blk in prange(nblocks):
         scratch = np.empty(_SCRATCH if fill else 0, dtype=np.int32)
+        flags = np.empty(max(run, _BLOCK) if fill and branchless else 0, dtype=np.uint8)
         for i in range(blk * _BLOCK, min(n, (blk + 1) * _BLOCK)):
             if rows.size and not rows[i]:
                 continue  # start[i + 1] stays 0
             m, scratch = _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2,
-                                   trim, slabs, fill, branchless, scratch, d)
+                                   trim, slabs, fill, branchless, scratch, flags, d)
             if fill:
                 s0 = start[i]
                 for q in range(m):
@@ -439,7 +447,7 @@ def _scan_direct(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs,
 
 @njit(**FAST)
 def _scan_chunk(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs, rows,
-                branchless, i0, i1, cap, buf, counts, dims):
+                branchless, run, i0, i1, cap, buf, counts, dims):
     """One pass over the rows i0 .. i1 - 1: the neighbours of row i in
     ``buf[(i - i0) cap:]`` (the first ``cap`` of them) and their number in
     ``counts[i - i0]`` (a count above ``cap``: the row is written later, at its place)."""
@@ -447,16 +455,28 @@ def _scan_chunk(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs, 
     nblocks = (i1 - i0 + _BLOCK - 1) // _BLOCK
     for blk in prange(nblocks):
         scratch = np.empty(_SCRATCH, dtype=np.int32)
+        flags = np.empty(max(run, _BLOCK) if branchless else 0, dtype=np.uint8)
         for i in range(i0 + blk * _BLOCK, min(i1, i0 + (blk + 1) * _BLOCK)):
             if rows.size and not rows[i]:
                 counts[i - i0] = 0
                 continue
             m, scratch = _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2,
-                                   trim, slabs, True, branchless, scratch, d)
+                                   trim, slabs, True, branchless, scratch, flags, d)
             counts[i - i0] = m
             base = (i - i0) * cap
             for q in range(min(m, cap)):
                 buf[base + q] = scratch[q]
+
+
+@njit(**SERIAL)
+def longest_run(counter) -> int:
+    """The candidates of the longest run of :func:`_scan_row` but for rounding: three
+    buckets along x, each no fuller than the fullest bucket of ``counter`` (a key
+    rounded across a bucket edge can add a slab)."""
+    top = 0
+    for b in range(counter.size - 1):
+        top = max(top, counter[b + 1] - counter[b])
+    return 3 * top
 
 
 @njit(**SERIAL)
@@ -684,12 +704,12 @@ def _longest_row(start):
 class FillChoice:
     """Which fill loop the list builds use. Storing the hits behind a branch is faster
     where the rows' hit patterns repeat from particle to particle, as on a lattice, and
-    the branch predictor learns them: 413 against 504 ns per particle for the branch-free
-    store at the collapse start of the 56 k dam break. In a developed flow the patterns are
-    random and the branch mispredicts: 853 against 524 at t = 0.3 s of the same run (one
-    thread, the scans alone, alternated in one process, session 11). Both give the same
-    list. A build uses the loop that was faster per row at its last timing, and the other
-    again every ``RETRY`` builds, so the choice follows the flow (results do not depend
+    the branch predictor learns them: 797 against 987 ns per particle for the branch-free
+    fill at the collapse start of the 1.3 M dam break. In a developed flow the patterns are
+    random and the branch mispredicts: 1,528 against 1,031 at t = 0.25 s of the same run
+    (one thread, the scans alone, one process, session 15). Both give the same list. A
+    build uses the loop that was faster per row at its last timing, and the other again
+    every ``RETRY`` builds, so the choice follows the flow (results do not depend
     on it). Only one-pass builds are timed (:func:`build_direct` with a list to reuse: a
     run's rebuilds); a first build or a restart's counts and fills twice. ``fixed``
     (True: branch-free, False: the branch) takes that loop every time, still timed (for
@@ -780,7 +800,7 @@ def _build_direct(x, grid, radius, bucket, counter, trim, reuse, rows, branchles
         del keys
     off = np.asarray(grid.offset, dtype=np.int64)
     args = (x, bucket, counter, grid.shape, off, lo, float(grid.side), radius * radius,
-            trim, slabs, rows, bool(branchless))
+            trim, slabs, rows, bool(branchless), int(longest_run(counter)))
     if _one_pass(reuse, n):
         return _build_one_pass(args, n, start, reuse, radius, d)
     _scan_direct(*args, start, np.zeros(0, dtype=np.int32), False, d)
@@ -826,7 +846,7 @@ def _build_one_pass(args, n, start, reuse, radius, d) -> NeighbourList:
     if long_rows:
         mask = np.zeros(n, dtype=np.bool_)
         mask[np.concatenate(long_rows)] = True
-        _scan_direct(*args[:-2], mask, args[-1], start, storage, True, d)
+        _scan_direct(*args[:-3], mask, *args[-2:], start, storage, True, d)
     return NeighbourList(start=start, index=storage[:total], radius=radius, storage=storage,
                          max_row=longest)
 

@@ -142,6 +142,31 @@ def test_branch_free_fill_gives_the_branch_fills_list_entry_for_entry(dim, trim,
             assert np.array_equal(a.start, b.start) and np.array_equal(a.index, b.index)
 
 
+def test_branch_free_fill_lists_a_run_longer_than_its_flag_buffer_in_pieces(monkeypatch):
+    """The branch-free fill writes a run's hit flags into a buffer sized by the fullest
+    bucket (``longest_run``); a longer run (a key rounded across a bucket edge) goes in
+    pieces. With the buffer held at its floor of 64 flags and runs of about 400
+    candidates (re = 5 l0), the list is the branch fill's, entry for entry."""
+    import mps_core.neighbours as nb
+
+    x = _lattice(3, 14, 0.01, jitter=0.3, seed=5)
+    p = Particles.from_positions(x)
+    radius = 0.05
+    search = NeighbourSearch(x.min(0), x.max(0), radius)
+    search.update(p)
+    assert nb.longest_run(search.counter) > 4 * 64
+    args = (p.x, search.window, radius, search.bucket, search.counter)
+    branch = nb.build_direct(*args, trim=True, fill=nb.FillChoice(fixed=False))
+    monkeypatch.setattr(nb, "longest_run", lambda counter: 1)
+    pieces = nb.build_direct(*args, trim=True, fill=nb.FillChoice(fixed=True))
+    reused = nb.build_direct(*args, trim=True, fill=nb.FillChoice(fixed=True),
+                             reuse=nb.NeighbourList(branch.start.copy(), branch.index.copy(),
+                                                    radius))
+    assert branch.pairs > 100 * p.size
+    for b in (pieces, reused):
+        assert np.array_equal(b.start, branch.start) and np.array_equal(b.index, branch.index)
+
+
 def test_fill_choice_keeps_the_faster_loop_and_times_the_other_every_retry_builds():
     from mps_core.neighbours import FillChoice
 
