@@ -529,9 +529,12 @@ class ParallelSimulation(StepLoop):
         if not at_build:
             self._skin_carry = 0.0  # a list built where the particles are
         t0 = _time.perf_counter()
+        x_build = None
         if at_build:
             pt.extra["x_now"] = pt.x
             pt.x = np.ascontiguousarray(pt.extra["x_build"]).copy()
+        else:  # overwritten below: not worth migrating, sending to ghosts or reordering
+            x_build = pt.extra.pop("x_build", None)
         if isinstance(self.cost, PairLoad) and self._distributed and \
                 len(self._busy_steps) >= PairLoad.WINDOW:
             self.cost.calibrate(PairLoad.window_seconds(self._busy_steps))
@@ -611,7 +614,11 @@ class ParallelSimulation(StepLoop):
         if at_build:
             pt.x = pt.extra.pop("x_now")
         elif self._track_build:
-            pt.extra["x_build"] = pt.x.copy()
+            if x_build is not None and x_build.shape == pt.x.shape:  # a resort's rows
+                x_build[:] = pt.x
+            else:
+                x_build = pt.x.copy()
+            pt.extra["x_build"] = x_build
         st = StepState.build(pt, start, index, self.scheme.refs, walls)
         # kernels evaluate owned rows only (new arrays: has_pressure is also ops.include)
         st.moving = st.moving & owned
