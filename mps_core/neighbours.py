@@ -239,6 +239,7 @@ def dist2(x, i, j, d):
 
 _BLOCK = 64  #: particles per scratch buffer of the fill pass
 _SCRATCH = 1024  #: initial scratch size (candidates of one particle; grows if needed)
+_FLAGS_MIN = 64  #: smallest hit-flag buffer of the branch-free fill
 
 
 #: x slabs per bucket side in the within-bucket order of :func:`bucket_order`
@@ -361,9 +362,8 @@ def _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2, trim, slabs,
     a branch, or with ``branchless`` writes the run's hit flags into ``flags`` (sized by
     :func:`longest_run`; a longer run goes in pieces), then stores every candidate and
     advances past the hits (the same list; see :class:`FillChoice` for which is faster
-    where). ``shape`` and
-    ``off``: the grid's (a window's buckets and its first bucket in the whole grid,
-    which the slab geometry is computed in)."""
+    where). ``shape`` and ``off``: the grid's (a window's buckets and its first bucket in
+    the whole grid, which the slab geometry is computed in)."""
     rz = 1 if d == 3 else 0
     per_slab = SLABS / side
     nkeys = shape[0] * SLABS
@@ -431,7 +431,7 @@ def _scan_direct(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs,
     nblocks = (n + _BLOCK - 1) // _BLOCK
     for blk in prange(nblocks):
         scratch = np.empty(_SCRATCH if fill else 0, dtype=np.int32)
-        flags = np.empty(max(run, _BLOCK) if fill and branchless else 0, dtype=np.uint8)
+        flags = np.empty(max(run, _FLAGS_MIN) if fill and branchless else 0, dtype=np.uint8)
         for i in range(blk * _BLOCK, min(n, (blk + 1) * _BLOCK)):
             if rows.size and not rows[i]:
                 continue  # start[i + 1] stays 0
@@ -455,7 +455,7 @@ def _scan_chunk(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs, 
     nblocks = (i1 - i0 + _BLOCK - 1) // _BLOCK
     for blk in prange(nblocks):
         scratch = np.empty(_SCRATCH, dtype=np.int32)
-        flags = np.empty(max(run, _BLOCK) if branchless else 0, dtype=np.uint8)
+        flags = np.empty(max(run, _FLAGS_MIN) if branchless else 0, dtype=np.uint8)
         for i in range(i0 + blk * _BLOCK, min(i1, i0 + (blk + 1) * _BLOCK)):
             if rows.size and not rows[i]:
                 counts[i - i0] = 0
@@ -704,10 +704,11 @@ def _longest_row(start):
 class FillChoice:
     """Which fill loop the list builds use. Storing the hits behind a branch is faster
     where the rows' hit patterns repeat from particle to particle, as on a lattice, and
-    the branch predictor learns them: 797 against 987 ns per particle for the branch-free
-    fill at the collapse start of the 1.3 M dam break. In a developed flow the patterns are
-    random and the branch mispredicts: 1,528 against 1,031 at t = 0.25 s of the same run
-    (one thread, the scans alone, one process, session 15). Both give the same list. A
+    the branch predictor learns them: 1,103-1,216 against 1,541-1,788 ns per particle for
+    the branch-free fill, a whole build at the collapse start of the 1.3 M dam break. In a
+    developed flow the patterns are random and the branch mispredicts: 1,905-2,139 against
+    1,561-1,884 at t = 0.25 s of the same run (one thread, medians of 9 builds in one
+    process, session 15). Both give the same list. A
     build uses the loop that was faster per row at its last timing, and the other again
     every ``RETRY`` builds, so the choice follows the flow (results do not depend
     on it). Only one-pass builds are timed (:func:`build_direct` with a list to reuse: a
