@@ -5,18 +5,23 @@ same matrix), built on the local rows: the unknowns are the owned *and* ghost pr
 particles below the surface threshold (the ghosts' n* comes from their owners), so every
 row of an owned unknown holds all its columns, and the rows of this rank are those of its
 owned unknowns. With the original MPS Laplacian the global matrix is symmetric positive
-definite and the solver is the Jacobi-preconditioned conjugate gradient, the recurrence of
-``scipy.sparse.linalg.cg``:
+definite and the solver is the Jacobi-preconditioned conjugate gradient in the form of
+Chronopoulos & Gear (1989, J. Comput. Appl. Math. 25, 153-168), whose iterates are those of
+``scipy.sparse.linalg.cg`` in exact arithmetic but whose two dot products of an iteration
+come from one reduction:
 
-    r = b - A x0;  stop when ||r|| < rtol ||b||
-    z = D^-1 r;  ρ = r·z;  d = z (first) or z + (ρ / ρ_prev) d
-    q = A d;  α = ρ / (d·q);  x += α d;  r -= α q
+    r = b - A x0;  u = D^-1 r;  w = A u;  γ = r·u;  δ = w·u;  α = γ / δ;  p = u;  s = w
+    repeat while ||r|| >= rtol ||b||:
+        x += α p;  r -= α s;  u = D^-1 r;  w = A u
+        γ' = r·u;  δ = w·u  (one Allreduce, with r·r)
+        β = γ' / γ;  α = γ' / (δ - β γ' / α);  p = u + β p;  s = w + β s  (s = A p)
 
-with the ghost entries of d that the owned rows read refreshed from their owners before
-every product ``A d`` (one ``Alltoallv`` of one float per such ghost) and the dot products
-summed by ``Allreduce`` (two per iteration, plus the norm).
-The result equals the serial solve to the solver tolerance; the rounding of the sums
-differs (rank order), so not to the bit.
+with the ghost entries of u that the owned rows read refreshed from their owners before
+every product ``A u`` (one ``Alltoallv`` of one float per such ghost). An iteration
+synchronises twice (the refresh and the reduction) instead of three times: the
+denominator of α, p·Ap = δ - β γ' / α, is not reduced on its own. The result equals the
+serial solve to the solver tolerance (iteration counts within one); the rounding differs
+(rank order and the recurrence), so not to the bit.
 """
 
 from __future__ import annotations
@@ -82,11 +87,13 @@ class DistributedSIMPS(SIMPS):
 
         The product runs over every local row of ``a`` (a ghost unknown's row is its
         diagonal alone: its list is empty) on a vector over the local unknowns that holds
-        d at the owned ones, the owners' d at the ghosts the owned rows read (refreshed by
+        u at the owned ones, the owners' u at the ghosts the owned rows read (refreshed by
         :class:`~mps_core.parallel.halo.GhostValues`: one float per such ghost, about half
-        of the two-layer ghosts) and 0 elsewhere; every iteration is the direction, the
-        product, d·q and one fused update of x, r and z with r·r and r·z, and two
-        ``Allreduce`` calls."""
+        of the two-layer ghosts) and 0 elsewhere; every iteration (the module docstring) is
+        one fused update of x, r and u with r·r and r·u, the product, w·u, one fused update
+        of both directions, and one ``Allreduce`` of the three sums. A breakdown
+        (p·Ap <= 0, which a positive definite A never gives) ends the solve unconverged,
+        on every rank alike (the sums are global)."""
         p = self.params
         mine = np.flatnonzero(owned)
         x = x0[mine].copy()
@@ -109,12 +116,11 @@ class DistributedSIMPS(SIMPS):
         full = np.zeros(rows.size + 1)
         send = np.empty(send_at.size)
         recv = np.empty(ghost_at.size)
-        d = np.zeros_like(x)
 
-        def product() -> np.ndarray:
-            """A d over the owned rows (the ghosts of d refreshed first; a rank without
+        def product(v: np.ndarray) -> np.ndarray:
+            """A v over the owned rows (the ghosts of v refreshed first; a rank without
             unknowns still takes part in the exchange)."""
-            full[mine] = d
+            full[mine] = v
             np.take(full, send_at, out=send)
             halo.exchange(send, recv)
             full[ghost_at] = recv
@@ -126,19 +132,30 @@ class DistributedSIMPS(SIMPS):
         atol = p.solver_rtol * bnorm
         r = b_own.copy()
         if self._sum(float(np.abs(x).sum()))[0]:
-            d[:] = x
-            r -= product()
-        z = inv_diag * r
-        rr, rho = self._sum(float(r @ r), float(r @ z))
-        rho_prev = 0.0
+            r -= product(x)
+        u = inv_diag * r
+        w = product(u)
+        gamma, delta, rr = self._sum(float(r @ u), float(w @ u), float(r @ r))
+        direction, s = u.copy(), w.copy()  # p and A p
+        alpha, gamma_prev = 0.0, gamma
         for iteration in range(p.solver_maxiter):
             if np.sqrt(rr) < atol:
                 return x, iteration, True
-            direction(d, z, rho / rho_prev if iteration else 0.0)
-            q = product()
-            alpha = rho / self._sum(float(d @ q))[0]
-            rho_prev = rho
-            rr, rho = self._sum(*cg_update(x, r, z, d, q, inv_diag, alpha))
+            if iteration:
+                beta = gamma / gamma_prev
+                curvature = delta - beta * gamma / alpha  # p·Ap of the new direction
+                if not curvature > 0.0:
+                    return x, iteration, False
+                alpha = gamma / curvature
+                directions(direction, s, u, w, beta)
+            else:
+                if not delta > 0.0:
+                    return x, iteration, False
+                alpha = gamma / delta
+            rr_local, ru_local = cg_update(x, r, u, direction, s, inv_diag, alpha)
+            w = product(u)
+            gamma_prev = gamma
+            gamma, delta, rr = self._sum(ru_local, float(w @ u), rr_local)
         return x, p.solver_maxiter, bool(np.sqrt(rr) < atol)
 
 
@@ -151,23 +168,25 @@ def mark_columns(indptr, cols, rows, out):
 
 
 @njit(**PARALLEL)
-def direction(d, z, beta):
-    """d = z + beta d (the CG direction; beta = 0 on the first iteration)."""
+def directions(d, s, u, w, beta):
+    """d = u + beta d and s = w + beta s (the CG direction and its product A d)."""
     for k in prange(d.size):
-        d[k] = z[k] + beta * d[k]
+        d[k] = u[k] + beta * d[k]
+        s[k] = w[k] + beta * s[k]
 
 
 @njit(**PARALLEL)
-def cg_update(x, r, z, d, q, inv_diag, alpha):
-    """x += alpha d, r -= alpha q, z = D^-1 r; returns (r·r, r·z) for the next iteration."""
+def cg_update(x, r, u, d, s, inv_diag, alpha):
+    """x += alpha d, r -= alpha s (s = A d), u = D^-1 r; returns (r·r, r·u) for the next
+    iteration."""
     rr = 0.0
-    rz = 0.0
+    ru = 0.0
     for k in prange(x.size):
         x[k] += alpha * d[k]
-        rk = r[k] - alpha * q[k]
+        rk = r[k] - alpha * s[k]
         r[k] = rk
-        zk = inv_diag[k] * rk
-        z[k] = zk
+        uk = inv_diag[k] * rk
+        u[k] = uk
         rr += rk * rk
-        rz += rk * zk
-    return rr, rz
+        ru += rk * uk
+    return rr, ru

@@ -279,15 +279,43 @@ def test_two_rank_simps_solves_the_serial_pressure_equation_to_solver_tolerance(
 
 
 def test_one_rank_distributed_pcg_matches_scipy_cg():
+    # the single-reduction recurrence has scipy's iterates in exact arithmetic
     parts, params = case("simps")
     sim = ParallelSimulation(parts, params, comm=SerialComm())
     ref = serial("simps")
     for _ in range(10):
         sim.step()
         ref.step()
-        assert sim.scheme.stats["iterations"] == ref.scheme.stats["iterations"]
+        assert abs(sim.scheme.stats["iterations"] - ref.scheme.stats["iterations"]) <= 1
+        assert sim.scheme.stats["converged"]
     a, b = by_gid(ref.particles), by_gid(sim.gather())
     assert np.max(np.abs(a["p"] - b["p"])) <= params.solver_rtol * a["p"].max()
+
+
+def test_distributed_pcg_synchronises_twice_per_iteration(monkeypatch):
+    # one ghost refresh before the product and one Allreduce of (r·u, w·u, r·r): the
+    # solve's reductions are the unknown count, ||b||, |x0| and the first triple besides
+    from mps_core.parallel.halo import GhostValues
+
+    parts, params = case("simps")
+    sim = ParallelSimulation(parts, params, comm=SerialComm())
+    sim.step()  # compiled, and x0 (the last P) nonzero from here on
+    exchanges = []
+    real_exchange = GhostValues.exchange
+    monkeypatch.setattr(GhostValues, "exchange",
+                        lambda self, send, recv: exchanges.append(1) or
+                        real_exchange(self, send, recv))
+    sums = []
+    real_sum = sim.scheme._sum
+    monkeypatch.setattr(sim.scheme, "_sum", lambda *v: sums.append(len(v)) or real_sum(*v))
+    for _ in range(3):
+        exchanges.clear()
+        sums.clear()
+        sim.step()
+        its = sim.scheme.stats["iterations"]
+        assert its > 5 and sim.scheme.stats["converged"]
+        assert len(sums) == its + 4 and sums[-its:] == [3] * its
+        assert len(exchanges) == its + 2  # A x0 and A u0 before the first iteration
 
 
 class _TwoRankSums(SerialComm):
@@ -387,13 +415,31 @@ def test_a_rank_that_stays_slower_gets_less_work_before_particles_move_the_halo_
     assert sum(end["owned"]) == sum(start["owned"])
 
 
+class _ShrinkingResidual(SerialComm):
+    """One rank of two whose partner's PCG sums are b·b = |x0| = 1 and, at the k-th
+    iteration's reduction, (r·u, w·u, r·r) = (2^-k, 1, 1): a solve that goes on."""
+
+    def __init__(self):
+        super().__init__()
+        self.triples = 0
+
+    def Allreduce(self, sendbuf, recvbuf, op=None):
+        if sendbuf.size == 3:
+            other = np.array([0.5 ** self.triples, 1.0, 1.0])
+            self.triples += 1
+        else:
+            other = 1.0
+        recvbuf[...] = sendbuf + other
+
+
 def test_a_rank_without_unknowns_takes_part_in_the_other_ranks_pcg():
-    # this rank holds no unknown; the other's sums (b·b, r·r, r·z, d·q) keep the solve going
+    # this rank holds no unknown; the other's sums (b·b, |x0|, then r·u, w·u, r·r) keep
+    # the solve going
     from mps_core.parallel.halo import GhostValues
     from mps_core.parallel.ppe import DistributedSIMPS
 
     _, params = case("simps", solver_maxiter=3)
-    comm = _TwoRankSums(1.0)  # every sum of the other rank: 1
+    comm = _ShrinkingResidual()
     scheme = DistributedSIMPS(params, comm)
     none = np.zeros(0, dtype=np.int64)
     calls = []
@@ -408,3 +454,4 @@ def test_a_rank_without_unknowns_takes_part_in_the_other_ranks_pcg():
     sol, iterations, converged = scheme._cg(parts, rows, np.zeros(0, bool), None, None,
                                             empty, empty)
     assert sol.size == 0 and iterations == 3 and not converged and calls == [0]
+    assert comm.triples == 4  # the first triple and one per iteration
