@@ -468,15 +468,11 @@ def _scan_chunk(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs, 
                 buf[base + q] = scratch[q]
 
 
-@njit(**SERIAL)
-def longest_run(counter) -> int:
+def longest_run(counter: np.ndarray) -> int:
     """The candidates of the longest run of :func:`_scan_row` but for rounding: three
     buckets along x, each no fuller than the fullest bucket of ``counter`` (a key
     rounded across a bucket edge can add a slab)."""
-    top = 0
-    for b in range(counter.size - 1):
-        top = max(top, counter[b + 1] - counter[b])
-    return 3 * top
+    return 3 * int(_longest_row(counter)) if counter.size > 1 else 0
 
 
 @njit(**SERIAL)
@@ -801,7 +797,7 @@ def _build_direct(x, grid, radius, bucket, counter, trim, reuse, rows, branchles
         del keys
     off = np.asarray(grid.offset, dtype=np.int64)
     args = (x, bucket, counter, grid.shape, off, lo, float(grid.side), radius * radius,
-            trim, slabs, rows, bool(branchless), int(longest_run(counter)))
+            trim, slabs, rows, bool(branchless), longest_run(counter))
     if _one_pass(reuse, n):
         return _build_one_pass(args, n, start, reuse, radius, d)
     _scan_direct(*args, start, np.zeros(0, dtype=np.int32), False, d)
