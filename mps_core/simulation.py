@@ -87,6 +87,17 @@ class StepLoop:
             self._ghosts_stale = False
             self._refresh(particles, ("x", "v"))
 
+    @staticmethod
+    def _store_build_positions(particles: Particles, spare: np.ndarray | None) -> None:
+        """``extra["x_build"]`` = the positions of the list just built, written into
+        ``spare`` (the array a rebuild took out before reordering, since it is overwritten
+        here) where it still has their shape, else a copy."""
+        if spare is not None and spare.shape == particles.x.shape:
+            spare[:] = particles.x
+        else:
+            spare = particles.x.copy()
+        particles.extra["x_build"] = spare
+
     def _list_kept(self) -> bool:
         """The list stands without a test: no skin (rebuilt only when the driver says), or
         the bound carried across the correction within it (:mod:`mps_core.skin`; the same
@@ -381,11 +392,7 @@ class Simulation(StepLoop):
                                 else None)
         del walls
         if self._track_build:
-            if x_build is not None and x_build.shape == pt.x.shape:
-                x_build[:] = pt.x
-                pt.extra["x_build"] = x_build
-            else:
-                pt.extra["x_build"] = pt.x.copy()
+            self._store_build_positions(pt, x_build)
         walls = self.search.carried
         self.search.carried = None
         if walls is None:

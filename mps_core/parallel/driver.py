@@ -614,11 +614,7 @@ class ParallelSimulation(StepLoop):
         if at_build:
             pt.x = pt.extra.pop("x_now")
         elif self._track_build:
-            if x_build is not None and x_build.shape == pt.x.shape:  # a resort's rows
-                x_build[:] = pt.x
-            else:
-                x_build = pt.x.copy()
-            pt.extra["x_build"] = x_build
+            self._store_build_positions(pt, x_build)  # in place after a resort
         st = StepState.build(pt, start, index, self.scheme.refs, walls)
         # kernels evaluate owned rows only (new arrays: has_pressure is also ops.include)
         st.moving = st.moving & owned
