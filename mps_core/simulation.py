@@ -341,6 +341,7 @@ class Simulation(StepLoop):
         self.search = NeighbourSearch(lo, hi, params.list_radius, params.neighbour_mode)
         self._start_clock(PHASES)
         self.counts = self._kind_counts()
+        self._counted_at = 0  # rebuilds at the last count by kind (_check)
         self._state: StepState | None = None
         # each dummy's wall row, carried through the rebuilds' reordering; whatever adds,
         # removes or replaces particles (inflow, outflow) must set it to None (a scan)
@@ -453,10 +454,13 @@ class Simulation(StepLoop):
             if self.scheme.explicit and vmax >= p.c:
                 self._fail(f"|u| = {vmax:.3g} m/s reached the sound speed c = {p.c:g} m/s "
                            "(weak compressibility broken: raise c)", int(i))
-            counts = self._kind_counts()
-            if counts != self.counts:
-                raise InstabilityError(f"particle counts changed: {self.counts} -> {counts}",
-                                       self.step_count, self.time)
+            if self.rebuilds != self._counted_at:  # only a rebuild reorders the particles
+                self._counted_at = self.rebuilds
+                counts = self._kind_counts()
+                if counts != self.counts:
+                    raise InstabilityError(
+                        f"particle counts changed: {self.counts} -> {counts}",
+                        self.step_count, self.time)
 
     # diagnostics ------------------------------------------------------------------------
     def max_speed(self) -> float:
@@ -512,6 +516,7 @@ class Simulation(StepLoop):
             pt.extra.setdefault("x_build", pt.x.copy())
         self._restore_clock(state)
         self.counts = self._kind_counts()
+        self._counted_at = self.rebuilds
         self._state = None
         self._walls = None  # other particles: found again by a scan
         if self.params.rebuild == "auto":

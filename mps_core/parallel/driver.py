@@ -89,7 +89,7 @@ HALO_LAYERS = 2
 #: extra: positions at the last decomposition (what the halo's margin is measured from)
 X_DECOMPOSITION = "x_decomposition"
 #: length of a rank's check report before its counts (see ParallelSimulation._check)
-_REPORT = 12
+_REPORT = 8
 COLLIDED = "collided"  # transient extra: the rows the collision model ran on (1.0)
 #: the arrays that only moving particles change between decompositions (walls and dummies
 #: never move): their refreshes send the ghosts that move, not the halo's walls and
@@ -765,17 +765,17 @@ class ParallelSimulation(StepLoop):
         code, i, vloc = sk.state_check(pt.x, pt.v, pt.p, fluid, self.domain_lo,
                                        self.domain_hi)
         # one Allgather of a float64 report per rank (gids, counts exact below 2^53):
-        # [code, gid, x(3) | has fast, |u|, gid, x(3) | counts by kind | collisions]
+        # [code, gid, x(3) | has fluid, |u| | collisions | counts by kind | move]; which
+        # particle is the fastest is asked only when a limit fails
         d = pt.dim
         counts = self._local_kind_counts()
         report = np.zeros(_REPORT + counts.size + 1)
         if code:
             report[0:2] = code, pt.gid[i]
             report[2:2 + d] = pt.x[i]
-        if self.step_count and fluid.any():
-            vj, j = sk.max_speed(pt.v, fluid)
-            report[5:8] = 1.0, vj, pt.gid[j]
-            report[8:8 + d] = pt.x[j]
+        has_fluid = bool(self.step_count) and bool(fluid.any())
+        if has_fluid:
+            report[5:7] = 1.0, vloc
         report[_REPORT - 1] = self._collisions_local
         report[_REPORT:-1] = counts
         report[-1] = self._move_local  # the correction's largest move (-1: none since)
@@ -783,8 +783,8 @@ class ParallelSimulation(StepLoop):
         table = np.empty((self.size, report.size))
         self.comm.Allgather(report, table)
         reports = [(None if r[0] == 0 else (int(r[0]), int(r[1]), r[2:2 + d].tolist()),
-                    None if r[5] == 0 else (float(r[6]), int(r[7]), r[8:8 + d].tolist()),
-                    r[_REPORT:-1], int(r[_REPORT - 1])) for r in table]
+                    None if r[5] == 0 else float(r[6]), r[_REPORT:-1], int(r[_REPORT - 1]))
+                   for r in table]
         move = float(table[:, -1].max())
         if move >= 0.0:
             StepLoop._carry_skin_bound(self, move)
@@ -801,12 +801,13 @@ class ParallelSimulation(StepLoop):
                                    f"[{self.domain_lo.tolist()}, {self.domain_hi.tolist()}]",
                                    self.step_count, self.time, gid, pos)
         if self.step_count:
-            fastest = [r[1] for r in reports if r[1] is not None]
-            vmax, gid, pos = max(fastest, key=lambda f: (f[0], -f[1])) if fastest else \
-                (0.0, -1, None)
+            speeds = [r[1] for r in reports if r[1] is not None]
+            vmax = max(speeds) if speeds else 0.0
             # the next step's dt reads it (u does not change until then)
-            self._checked_speed = (self.step_count, vmax) if fastest else None
+            self._checked_speed = (self.step_count, vmax) if speeds else None
             cn = vmax * self.dt / p.l0
+            if cn > p.max_courant or (self.scheme.explicit and vmax >= p.c):
+                gid, pos = self._fastest(fluid)  # (every rank sees the same table)
             if cn > p.max_courant:
                 raise InstabilityError(
                     f"Courant number {cn:.3g} > max_courant {p.max_courant:g} "
@@ -822,6 +823,20 @@ class ParallelSimulation(StepLoop):
             if counts != self.counts:
                 raise InstabilityError(f"particle counts changed: {self.counts} -> {counts}",
                                        self.step_count, self.time)
+
+    def _fastest(self, fluid: np.ndarray) -> tuple[int, list | None]:
+        """Collective: gid and position of the fastest particle among every rank's rows
+        where ``fluid`` (the lowest gid among equals), for a failed check's message."""
+        d = self.particles.dim
+        mine = np.full(2 + d, -1.0)
+        if fluid.any():
+            vj, j = sk.max_speed(self.particles.v, fluid)
+            mine[0:2] = vj, self.particles.gid[j]
+            mine[2:] = self.particles.x[j]
+        table = np.empty((self.size, mine.size))
+        self.comm.Allgather(mine, table)
+        best = max((r for r in table if r[1] >= 0), key=lambda r: (r[0], -r[1]), default=None)
+        return (-1, None) if best is None else (int(best[1]), best[2:].tolist())
 
     # gathering and diagnostics --------------------------------------------------------------
     def gather(self, root_only: bool = True) -> Particles | None:

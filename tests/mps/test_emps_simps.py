@@ -336,6 +336,28 @@ def test_run_lands_on_the_end_time_and_calls_back():
     assert sim.time < 0.02
 
 
+def test_a_rebuild_that_changes_the_particle_counts_stops_the_step():
+    """The counts by kind are checked where the particles are reordered (a rebuild): a
+    reordering that loses a fluid particle stops the run at that step's check, and the
+    steps without a rebuild do not count them again."""
+    pt, params = small_dam()
+    sim = Simulation(pt, params)
+    sim.step()
+    counted = sim.counts["fluid"]
+    rebuild = sim._rebuild
+
+    def losing_rebuild():
+        rebuild()
+        sim.particles.kind[np.flatnonzero(sim.particles.kind == FLUID)[0]] = WALL
+
+    sim._rebuild = losing_rebuild
+    sim._state = None  # the next step rebuilds
+    with pytest.raises(InstabilityError) as err:
+        sim.step()
+    assert "particle counts changed" in str(err.value) and err.value.step == 2
+    assert f"'fluid': {counted - 1}" in str(err.value)
+
+
 @pytest.mark.parametrize("what", ["nan", "outside", "mach", "courant"])
 def test_instability_stops_with_step_time_and_particle(what):
     pt, params = small_dam("simps", dt=1e-3) if what == "courant" else small_dam()
