@@ -470,7 +470,9 @@ def test_momentum_nonlinear_matches_the_textbook_loop_on_random_wet_dry_states(
     momentum_nonlinear(*args, M_ref, N_ref, *rest)
     for blocks in (1, 2, 5):
         M_new, N_new = np.full_like(M, np.nan), np.full_like(N, np.nan)
-        K.momentum_nonlinear(*args, M_new, N_new, *rest, blocks)
+        # copy_edges given as the solver gives it: an omitted argument types differently
+        # and compiles a second specialisation (56 s in a fresh clone)
+        K.momentum_nonlinear(*args, M_new, N_new, *rest, blocks, False)
         assert np.array_equal(M_new[:, 1:-1], M_ref[:, 1:-1]), blocks
         assert np.array_equal(N_new[1:-1], N_ref[1:-1]), blocks
 
