@@ -97,7 +97,7 @@ def measure(args: argparse.Namespace) -> dict:
                     "" if visc == "split" else f"_{visc}")
                 runs[key] = (run, state)
     del sim
-    out = {name: dict(wall_s=0.0, steps=0, rebuilds=0, timers={}, entries=[])
+    out = {name: dict(wall_s=0.0, steps=0, rebuilds=0, timers={}, entries=[], pairs=[])
            for name in runs}
     for _ in range(args.blocks):
         for name, (sim, state) in runs.items():
@@ -114,6 +114,7 @@ def measure(args: argparse.Namespace) -> dict:
             for k, v in sim.timers.items():
                 rec["timers"][k] = rec["timers"].get(k, 0.0) + v
             rec["entries"].append(float(sim._state.start[-1]) / n)
+            rec["pairs"].append(_pass_pairs(sim) / n)  # (after the block's clock)
     for rec in out.values():
         steps = rec["steps"]
         rec["ns_per_particle_step"] = 1e9 * rec["wall_s"] / (steps * n)
@@ -122,6 +123,9 @@ def measure(args: argparse.Namespace) -> dict:
         rec["particle_steps_per_s_per_core"] = steps * n / rec["wall_s"]
         rec["rebuilds_per_step"] = rec["rebuilds"] / steps
         rec["list_entries_per_particle"] = float(np.mean(rec.pop("entries")))
+        pairs = float(np.mean(rec.pop("pairs")))
+        rec["pairs_per_particle_step"] = pairs
+        rec["pairs_per_s_per_core"] = pairs * rec["particle_steps_per_s_per_core"]
     key = _headline_key(args)
     dev, start = out["developed" + key], out["collapse_start" + key]
     return dict(particles=n, resolution=args.resolution, l0=sim.params.l0,
@@ -133,6 +137,25 @@ def measure(args: argparse.Namespace) -> dict:
                 states=out,
                 developed_over_collapse_start=dev["ns_per_particle_step"]
                 / start["ns_per_particle_step"])
+
+
+def _pass_pairs(sim) -> int:
+    """Pairs within re summed over the pair passes of a step at the run's state, as
+    ``mps_throughput`` counts them (number density over every row, the gradient over the
+    fluid's, the viscosity's own pass over the fluid's without dummies unless the gradient
+    pass evaluates it: a fused pass counts its pairs once)."""
+    from mps_throughput import _pairs_within
+
+    from mps_core.particles import DUMMY, FLUID
+
+    pt, st, p = sim.particles, sim._state, sim.params
+    moving = pt.kind == FLUID
+    pairs = _pairs_within(pt.x, st.start, st.index, p.re, np.ones(pt.size, dtype=bool)) + \
+        _pairs_within(pt.x, st.start, st.index, p.re, moving)
+    if not p.fuse_viscosity:
+        pairs += _pairs_within(pt.x, st.start, st.index, p.re_lap, moving,
+                               include=pt.kind != DUMMY)
+    return pairs
 
 
 def _state_paths(args: argparse.Namespace) -> dict[str, Path]:
@@ -217,8 +240,9 @@ def main(argv: list[str] | None = None) -> int:
     write_json_atomic(args.out, result)
     for name, rec in result["states"].items():
         print(f"  {name}: {rec['particle_steps_per_s_per_core'] / 1e6:.3f} M "
-              f"particle-steps/s/core, {rec['rebuilds_per_step']:.3f} rebuilds per step",
-              file=sys.stderr)
+              f"particle-steps/s/core, {rec['rebuilds_per_step']:.3f} rebuilds per step, "
+              f"{rec['pairs_per_s_per_core'] / 1e6:.1f} M pairs/s/core "
+              f"({rec['pairs_per_particle_step']:.1f} per particle-step)", file=sys.stderr)
     key = _headline_key(args)
     s, d = result["states"]["collapse_start" + key], result["states"]["developed" + key]
     print(f"mps_developed_flow: {result['particles']} particles, collapse start "
