@@ -146,13 +146,6 @@ class PairLoad:
     list every row has ``ROW_GUESS`` entries. Balancing counts alone leaves the rank with
     the water doing most of the work (the seed balanced the work, to about 5 %).
 
-    A repartition on these loads needs an imbalance above the threshold and above
-    ``noise_band``, what the scales' own scatter from window to window reaches
-    (:meth:`calibrate`): on a machine whose cores change speed by tens of percent within
-    a minute, a 5 % threshold on scales smoothed over a few windows is passed by noise
-    alone, and each such repartition costs a decomposition and moves the partition to
-    the noise. A quiet machine keeps the band below the threshold.
-
     The partition then depends on measured times, so it differs from run to run; the
     results do not (every kernel is a per-particle gather: round-off)."""
 
@@ -169,20 +162,12 @@ class PairLoad:
     KEPT_STEPS = 8 * WINDOW
     #: integer resolution of the scaled loads
     UNIT = 64
-    #: multiple of the smoothed scales' noise that an imbalance must pass to repartition
-    NOISE_Z = 2.0
 
     def __init__(self, comm=None) -> None:
         self.comm = comm
         self.load: np.ndarray | None = None
         self.scale = 1.0
         self.calibrations = 0
-        #: smoothed square of a measured scale's deviation from the smoothed one before it
-        self.deviation2 = 0.0
-        #: the imbalance that the scales' own noise reaches (the same on every rank):
-        #: NOISE_Z x the rms over the ranks of sqrt(deviation2 a/(2 - a)), the spread of
-        #: an exponential mean of weight a over measurements of that scatter
-        self.noise_band = 0.0
 
     def record(self, kind: np.ndarray, start: np.ndarray, owned: np.ndarray,
                build_share: float = 1.0) -> None:
@@ -209,24 +194,16 @@ class PairLoad:
         """Collective: the seconds this rank spent in the kernels since the last
         calibration (:meth:`window_seconds`; the driver calls it at a rebuild at least
         ``WINDOW`` steps after the last), against its model load:
-        e_r = (t_r / m_r) / (sum t / sum m), s_r <- (1 - a) s_r + a e_r with
-        a = SMOOTHING, and the scatter D_r <- (1 - a) D_r + a (e_r - s_r)², whose spread
-        of s_r, sqrt(D_r a/(2 - a)), sets ``noise_band`` (NOISE_Z x its rms over the
-        ranks, from the calibration before: one Allreduce of four numbers)."""
+        s_r <- (1 - a) s_r + a (t_r / m_r) / (sum t / sum m) with a = SMOOTHING (one
+        Allreduce of two numbers)."""
         model = float(self.load.sum()) if self.load is not None else 0.0
         unknown = float(model <= 0.0 or busy_s <= 0.0)  # no list yet, or timers were reset
-        a = self.SMOOTHING
-        spread2 = self.deviation2 * a / (2.0 - a)  # (the last calibration's: no 2nd sum)
-        total = allreduce_sum(np.array([busy_s, model, unknown, spread2]), self.comm)
+        total = allreduce_sum(np.array([busy_s, model, unknown]), self.comm)
         if total[2] > 0.0:  # every rank skips together
             return
-        self.noise_band = self.NOISE_Z * float(np.sqrt(total[3] / get_comm(self.comm).Get_size()))
-        estimate = float(np.clip((busy_s / model) / (total[0] / total[1]), *self.CLIP))
-        if self.calibrations:
-            self.deviation2 = (1.0 - a) * self.deviation2 + a * (estimate - self.scale) ** 2
-        else:
-            a = 1.0
-        self.scale = (1.0 - a) * self.scale + a * estimate
+        estimate = (busy_s / model) / (total[0] / total[1])
+        a = self.SMOOTHING if self.calibrations else 1.0
+        self.scale = (1.0 - a) * self.scale + a * float(np.clip(estimate, *self.CLIP))
         self.calibrations += 1
 
     def imbalance(self) -> float:
@@ -569,7 +546,7 @@ class ParallelSimulation(StepLoop):
             # collective are)
             if self.step_count - self._repartitioned_at >= REPARTITION_COOLDOWN and \
                     self.step_count - self._forced_at >= FORCED_CHECK_STEPS and \
-                    self.cost.imbalance() > self._repartition_threshold():
+                    self.cost.imbalance() > self.threshold:
                 self._rebalance_now = True
                 self._forced_at = self.step_count
         if self._decomposition_due():
@@ -579,7 +556,7 @@ class ParallelSimulation(StepLoop):
             # it shifts the loads it was made from (a partition chasing itself moves half
             # the particles each time)
             cooling = self.step_count - self._repartitioned_at < REPARTITION_COOLDOWN
-            self.dec.threshold = np.inf if cooling else self._repartition_threshold()
+            self.dec.threshold = np.inf if cooling else self.threshold
             self.dec.rebuild(pt, sort=True)
             self.dec.select_rows((pt.kind != WALL) & (pt.kind != DUMMY))  # the moving rows
             self.dec.threshold = self.threshold
@@ -722,12 +699,6 @@ class ParallelSimulation(StepLoop):
         if not self._balance_check and self._list_kept():
             return False
         return self._rebuild_due(0.0)[0]
-
-    def _repartition_threshold(self) -> float:
-        """The imbalance above which a decomposition repartitions: the configured
-        threshold, or the noise band of the measured speeds where it is wider
-        (:class:`PairLoad`; the same number on every rank)."""
-        return max(self.threshold, getattr(self.cost, "noise_band", 0.0))
 
     def _start_speed(self, particles: Particles, st) -> float:
         """The step's largest |u| over the ranks: the one the last check reduced (the
@@ -915,7 +886,6 @@ class ParallelSimulation(StepLoop):
                     owned=[r[0] for r in rows], ghosts=[r[1] for r in rows],
                     rebalances=int(self.dec.rebalances), migrated=int(self.migrated),
                     imbalance=None if bal is None else float(bal.imbalance),
-                    noise_band=float(getattr(self.cost, "noise_band", 0.0)),
                     halo_rebuilds=int(self.dec.halo.rebuilds),
                     decompositions=int(self.decompositions),
                     dummy_copy_local=bool(self._state is not None

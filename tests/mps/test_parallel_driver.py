@@ -328,9 +328,6 @@ class _TwoRankSums(SerialComm):
     def Allreduce(self, sendbuf, recvbuf, op=None):
         recvbuf[...] = sendbuf + self.other
 
-    def Get_size(self) -> int:
-        return 2
-
 
 def test_pair_load_is_row_length_times_the_passes_of_the_kind_plus_the_base():
     from mps_core.parallel.driver import ENTRY_BUILD, ENTRY_PASSES, ROW_BASE, PairLoad
@@ -359,50 +356,16 @@ def test_pair_load_scale_follows_the_measured_seconds_per_model_unit():
     model.calibrate(0.5)  # one rank: its own mean, scale stays 1
     assert model.scale == pytest.approx(1.0)
     # this rank: 1000 units in 0.3 s; the other: 1000 units in 0.1 s -> 1.5x the mean cost
-    model = PairLoad(_TwoRankSums([0.1, 1000.0, 0.0, 0.0]))
+    model = PairLoad(_TwoRankSums([0.1, 1000.0, 0.0]))
     model.load = np.full(10, 100)
     model.calibrate(0.3)
     assert model.scale == pytest.approx(1.5)
     model.calibrate(0.3)  # smoothed: a repeat of the same measurement keeps it
     assert model.scale == pytest.approx(1.5)
-    model = PairLoad(_TwoRankSums([0.0, 0.0, 1.0, 0.0]))  # the other rank: no measure yet
+    model = PairLoad(_TwoRankSums([0.0, 0.0, 1.0]))  # the other rank has no measure yet
     model.load = np.full(10, 100)
     model.calibrate(0.3)
     assert model.scale == 1.0 and model.calibrations == 0
-
-
-def test_scattered_speed_measurements_widen_the_repartition_threshold_steady_ones_do_not():
-    """A rank whose measured seconds per unit scatter by +-15 % from window to window
-    (this VM's cores) gets a noise band above the 5 % threshold, so a 6 % imbalance of
-    the smoothed scales does not repartition; measurements that repeat bring the band
-    back under it. The band is NOISE_Z x the rms spread of the smoothed scales, here of
-    this rank alone (the other reports none)."""
-    from mps_core.parallel.driver import PairLoad
-
-    model = PairLoad(_TwoRankSums([0.1, 1000.0, 0.0, 0.0]))
-    model.load = np.full(10, 100)
-    for k in range(40):
-        model.calibrate(0.13 if k % 2 else 0.07)  # e = 1.130 and 0.824: +-15 %
-    a = PairLoad.SMOOTHING
-    spread = np.sqrt(model.deviation2 * a / (2 - a))
-    assert 0.05 < spread < 0.15
-    assert model.noise_band == pytest.approx(PairLoad.NOISE_Z * spread / np.sqrt(2), rel=0.2)
-    assert model.noise_band > 0.06
-    for _ in range(40):
-        model.calibrate(0.1)  # steady: the scale settles, the scatter decays
-    assert model.scale == pytest.approx(1.0, abs=1e-3)
-    assert model.noise_band < 0.01
-
-
-def test_a_decomposition_repartitions_above_the_wider_of_threshold_and_noise_band():
-    parts, params = case("step")
-    sim = ParallelSimulation(parts, params, comm=SerialComm(), threshold=0.05)
-    sim.cost.noise_band = 0.12
-    assert sim._repartition_threshold() == 0.12
-    sim.cost.noise_band = 0.01
-    assert sim._repartition_threshold() == 0.05
-    assert ParallelSimulation(parts, params, comm=SerialComm(), cost="particles",
-                              threshold=0.07)._repartition_threshold() == 0.07
 
 
 def test_a_compiling_or_stalled_step_does_not_swamp_a_calibration_window():
