@@ -773,8 +773,7 @@ class ParallelSimulation(StepLoop):
         if code:
             report[0:2] = code, pt.gid[i]
             report[2:2 + d] = pt.x[i]
-        has_fluid = bool(self.step_count) and bool(fluid.any())
-        if has_fluid:
+        if self.step_count and fluid.any():
             report[5:7] = 1.0, vloc
         report[_REPORT - 1] = self._collisions_local
         report[_REPORT:-1] = counts
