@@ -45,7 +45,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 def measure(args: argparse.Namespace) -> dict:
     import numba
-    from mps_throughput import dambreak_case
+    from mps_throughput import dambreak_case, pass_pairs
 
     from mps_core.neighbours import FillChoice
     from mps_core.schemes.base import FUSED_LAPLACIAN
@@ -114,7 +114,7 @@ def measure(args: argparse.Namespace) -> dict:
             for k, v in sim.timers.items():
                 rec["timers"][k] = rec["timers"].get(k, 0.0) + v
             rec["entries"].append(float(sim._state.start[-1]) / n)
-            rec["pairs"].append(_pass_pairs(sim) / n)  # (after the block's clock)
+            rec["pairs"].append(pass_pairs(sim) / n)  # (after the block's clock)
     for rec in out.values():
         steps = rec["steps"]
         rec["ns_per_particle_step"] = 1e9 * rec["wall_s"] / (steps * n)
@@ -137,25 +137,6 @@ def measure(args: argparse.Namespace) -> dict:
                 states=out,
                 developed_over_collapse_start=dev["ns_per_particle_step"]
                 / start["ns_per_particle_step"])
-
-
-def _pass_pairs(sim) -> int:
-    """Pairs within re summed over the pair passes of a step at the run's state, as
-    ``mps_throughput`` counts them (number density over every row, the gradient over the
-    fluid's, the viscosity's own pass over the fluid's without dummies unless the gradient
-    pass evaluates it: a fused pass counts its pairs once)."""
-    from mps_throughput import _pairs_within
-
-    from mps_core.particles import DUMMY, FLUID
-
-    pt, st, p = sim.particles, sim._state, sim.params
-    moving = pt.kind == FLUID
-    pairs = _pairs_within(pt.x, st.start, st.index, p.re, np.ones(pt.size, dtype=bool)) + \
-        _pairs_within(pt.x, st.start, st.index, p.re, moving)
-    if not p.fuse_viscosity:
-        pairs += _pairs_within(pt.x, st.start, st.index, p.re_lap, moving,
-                               include=pt.kind != DUMMY)
-    return pairs
 
 
 def _state_paths(args: argparse.Namespace) -> dict[str, Path]:

@@ -133,8 +133,25 @@ def dambreak_case(resolution: int, setup: str, fused: bool = False):
     return dam_break(a, l0, params.re_max, dim=3, tank_length=2 * a, breadth=a), params
 
 
-def _dambreak(resolution: int, setup: str, steps: int, warmup: int, fused: bool = False):
+def pass_pairs(sim) -> int:
+    """Pairs within re summed over the pair passes of a step at the run's state: the
+    number density over every row, the gradient over the fluid's, and the viscosity's own
+    pass over the fluid's without dummies unless the gradient pass evaluates it
+    (``fuse_viscosity``: one pass, its pairs counted once)."""
     from mps_core.particles import DUMMY, FLUID
+
+    pt, st, p = sim.particles, sim._state, sim.params
+    moving = pt.kind == FLUID
+    pairs = _pairs_within(pt.x, st.start, st.index, p.re, np.ones(pt.size, dtype=bool)) + \
+        _pairs_within(pt.x, st.start, st.index, p.re, moving)
+    if not p.fuse_viscosity:
+        pairs += _pairs_within(pt.x, st.start, st.index, p.re_lap, moving,
+                               include=pt.kind != DUMMY)
+    return pairs
+
+
+def _dambreak(resolution: int, setup: str, steps: int, warmup: int, fused: bool = False):
+    from mps_core.particles import FLUID
     from mps_core.simulation import Simulation
 
     def make(res):
@@ -161,14 +178,7 @@ def _dambreak(resolution: int, setup: str, steps: int, warmup: int, fused: bool 
     pt = sim.particles
     st = sim._state
     moving = pt.kind == FLUID
-    every = np.ones(n, dtype=bool)
-    # the passes' pairs: number density, gradient, and the viscosity's own pass unless the
-    # gradient pass evaluates it (fuse_viscosity: one pass, its pairs counted once)
-    pairs = (_pairs_within(pt.x, st.start, st.index, params.re, every)
-             + _pairs_within(pt.x, st.start, st.index, params.re, moving))
-    if not fused:
-        pairs += _pairs_within(pt.x, st.start, st.index, params.re_lap, moving,
-                               include=pt.kind != DUMMY)
+    pairs = pass_pairs(sim)
     rebuilds = sim.rebuilds - rebuilds0  # in the timed steps
     check_s = []
     if setup == "relative":  # the relative test at the timed state (limit 0: every pass)
