@@ -34,7 +34,7 @@ the uninterrupted run exactly (the Direct search's stable counting sort depends 
 it starts from). ``read_checkpoint(path, order="gid")`` returns the per-particle arrays in
 gid order instead.
 
-Writes go through :func:`swe_stage.atomic.atomic_output`: the file appears under its name
+Writes go through :func:`tsunami_io.atomic.atomic_output`: the file appears under its name
 only once complete; an exception (or a kill) during the write leaves the previous
 checkpoint at that path untouched.
 """
@@ -54,7 +54,7 @@ import h5py
 import numpy as np
 
 from mps_core.io import gid_order  # the one definition of the particle sort
-from swe_stage.atomic import atomic_output
+from tsunami_io.atomic import atomic_output
 
 __all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_FORMAT_VERSION", "CheckpointError",
            "write_checkpoint", "read_checkpoint", "checkpoint_info"]

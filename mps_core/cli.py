@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from mps_core.case import Case, CaseConfigError
+from tsunami_io.progress import progress_bar
 
 CHECKPOINT_DIR = "checkpoints"
 _CHECKPOINT = re.compile(r"checkpoint_(\d+)\.h5")
@@ -161,12 +162,7 @@ def _clear_stale(out: Path, restart_step: int | None, probes: bool) -> None:
 
 
 def _progress_bar(case: Case, sim, show: bool):
-    from tqdm import tqdm
-
-    return tqdm(total=case.plan.end_time, initial=sim.time, desc=case.name, unit="s",
-                file=sys.stderr, disable=not show, mininterval=0.5, dynamic_ncols=True,
-                bar_format="{desc}: {percentage:3.0f}%|{bar}| t={n:.4g}/{total:.4g} s "
-                           "[{elapsed}<{remaining}{postfix}]")
+    return progress_bar(case.plan.end_time, case.name, initial=sim.time, show=show)
 
 
 def _is_parallel(sim) -> bool:
@@ -197,7 +193,7 @@ def run_case(case: Case, sim, out_dir: str | Path, *, restart: dict | None = Non
     from mps_core.io import SnapshotWriter
     from mps_core.runinfo import peak_rss_bytes, run_summary, to_jsonable, write_run_json
     from mps_core.simulation import InstabilityError
-    from swe_stage.atomic import write_json_atomic
+    from tsunami_io.atomic import write_json_atomic
 
     out = Path(out_dir)
     plan, probes = case.plan, case.probes

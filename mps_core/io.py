@@ -33,7 +33,7 @@ is there because ParaView's Xdmf3 reader makes one vertex cell per connectivity 
 no cell at all for a Polyvertex topology without data; points without cells do not render.
 
 Crash safety: every snapshot file is written to a temporary name in the same directory and
-renamed onto its final name when complete (:func:`swe_stage.atomic.atomic_output`); the XDMF
+renamed onto its final name when complete (:func:`tsunami_io.atomic.atomic_output`); the XDMF
 index is then rewritten whole, again through a temporary file and a rename. A run killed at
 any moment therefore leaves an index that references only complete snapshot files: the
 previous snapshots stay readable, and at worst a hidden ``.particles_*.h5.tmp-*`` file is
@@ -59,7 +59,7 @@ import h5py
 import numpy as np
 
 from mps_core.particles import KIND_NAMES, Particles
-from swe_stage.atomic import atomic_output
+from tsunami_io.atomic import atomic_output
 
 __all__ = ["SNAPSHOT_FORMAT", "SNAPSHOT_FORMAT_VERSION", "DEFAULT_FIELDS", "SnapshotError",
            "SnapshotWriter", "SnapshotEntry", "gid_order", "read_snapshot", "read_index",

@@ -47,7 +47,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from mps_core.particles import FLUID, KIND_NAMES, RIGID, WALL, Particles
-from swe_stage.atomic import atomic_output
+from tsunami_io.atomic import atomic_output
 
 __all__ = ["ProbeSet", "PressureSensor", "WaterLevelGauge", "sensor_pressure",
            "column_level"]

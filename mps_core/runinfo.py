@@ -9,19 +9,17 @@ documented in ``docs/mps_outputs.md``. Throughput is quoted in particle-steps pe
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import resource
 import sys
 import time
 from collections.abc import Iterator, Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mps_core.particles import KIND_NAMES, Particles
-from swe_stage.atomic import write_json_atomic
+from tsunami_io.runjson import to_jsonable, write_run_json
 
 __all__ = ["PhaseTimer", "count_by_kind", "current_rss_bytes", "peak_rss_bytes",
            "return_large_frees_to_os", "run_summary", "to_jsonable", "write_run_json"]
@@ -189,25 +187,3 @@ def run_summary(*, particles: Particles | None = None, counts: Mapping[str, int]
     return out
 
 
-def to_jsonable(obj: Any) -> Any:
-    """``obj`` with numpy scalars and arrays turned into Python values, paths into str and
-    non-finite floats into None (strict JSON has no NaN)."""
-    if isinstance(obj, Mapping):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return to_jsonable(obj.item())
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    return obj
-
-
-def write_run_json(path: str | os.PathLike[str], summary: Mapping[str, Any]) -> Path:
-    """Write ``summary`` as strict JSON, atomically (write it last: its presence marks a
-    finished run)."""
-    return write_json_atomic(path, to_jsonable(summary))

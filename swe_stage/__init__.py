@@ -1,7 +1,8 @@
 """Stage 1 of the tsunami pipeline: nonlinear shallow-water propagation on nested grids.
 
-Kept import-light on purpose: `mps_core` imports `swe_stage.handoff` (the one module that
-owns the stage-to-stage boundary format) and must not pull in the solver with it.
+The I/O shared with the particle stages (atomic writes, the handoff format, ``run.json``,
+CF attributes, the progress bar) lives in :mod:`tsunami_io`; this package never imports
+:mod:`mps_core`.
 """
 
 __all__: list[str] = []

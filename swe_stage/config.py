@@ -295,7 +295,7 @@ def handoff_points(cfg: dict, specs) -> tuple:
     the polyline is in lon/lat degrees and s in great-circle metres).
     """
     from swe_stage.grid import EARTH_RADIUS
-    from swe_stage.handoff import polyline_points
+    from tsunami_io.handoff import polyline_points
 
     spherical = bool(specs[0].spherical)
     verts = np.asarray(cfg["polyline"], float)

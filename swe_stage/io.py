@@ -9,13 +9,14 @@
 
 from __future__ import annotations
 
-from datetime import UTC, datetime
-from pathlib import Path
-
 import numpy as np
 import xarray as xr
 
-from swe_stage.atomic import atomic_output
+from tsunami_io.cf import global_attributes, write_dataset
+
+__all__ = ["gauges_dataset", "products_dataset", "snapshots_dataset", "write_dataset"]
+
+SOURCE = "swe_stage nonlinear shallow-water leap-frog (Arakawa C grid)"
 
 ETA_ATTRS = {"units": "m", "standard_name": "water_surface_height_above_reference_datum",
              "long_name": "water surface elevation above the datum"}
@@ -42,32 +43,7 @@ def _dims(spec) -> tuple[str, str]:
 
 
 def _global_attrs(title: str, crs: str, extra: dict | None = None) -> dict:
-    attrs = {"Conventions": "CF-1.8", "title": title, "institution": "tsunami-pipeline",
-             "source": "swe_stage nonlinear shallow-water leap-frog (Arakawa C grid)",
-             "crs": crs,
-             "history": f"{datetime.now(UTC).isoformat(timespec='seconds')} swe_stage"}
-    if extra:
-        attrs.update(extra)
-    return attrs
-
-
-def _encoding(ds: xr.Dataset) -> dict:
-    enc = {}
-    for name, var in ds.data_vars.items():
-        e = {"zlib": True, "complevel": 4}
-        if np.issubdtype(var.dtype, np.floating):
-            e["_FillValue"] = np.nan
-        enc[name] = e
-    for name in ds.coords:
-        enc[name] = {"_FillValue": None}
-    return enc
-
-
-def write_dataset(ds: xr.Dataset, path: Path) -> Path:
-    """Write ``ds`` to ``path`` through a temporary file and a rename."""
-    with atomic_output(path) as tmp:
-        ds.to_netcdf(tmp, format="NETCDF4", encoding=_encoding(ds))
-    return Path(path)
+    return global_attributes(title, crs, SOURCE, "swe_stage", extra)
 
 
 def products_dataset(level, h_initial: np.ndarray, crs: str, dry_tol: float) -> xr.Dataset:

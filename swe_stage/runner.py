@@ -6,21 +6,20 @@ Nothing is written until the run has finished; each file is then written atomica
 
 from __future__ import annotations
 
-import json
 import math
 import resource
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from swe_stage import io as sio
-from swe_stage.atomic import write_json_atomic
 from swe_stage.config import Plan
-from swe_stage.handoff import write_handoff
 from swe_stage.jit import set_threads
 from swe_stage.solver import PointSampler, Simulation
+from tsunami_io.handoff import write_handoff
+from tsunami_io.progress import progress_bar
+from tsunami_io.runjson import write_run_json
 
 
 class _Recorder:
@@ -115,13 +114,7 @@ def execute(sim: Simulation, plan: Plan, out_dir: str | Path, scenario: str = "r
         take_snapshot()
         next_snap = plan.snapshot_interval
     show = plan.progress if progress is None else progress
-    bar = None
-    if show:
-        from tqdm import tqdm
-
-        bar = tqdm(total=plan.duration, unit="s", desc="stage 1", file=sys.stderr,
-                   bar_format="{desc}: {percentage:3.0f}%|{bar}| t={n:.0f}/{total:.0f} s "
-                   "[{elapsed}<{remaining}]", mininterval=0.5)
+    bar = progress_bar(plan.duration, "stage 1", time_format=".0f") if show else None
     v_start = sim.root.volume()
     wall0 = time.perf_counter()
 
@@ -211,5 +204,5 @@ def execute(sim: Simulation, plan: Plan, out_dir: str | Path, scenario: str = "r
             "note": "root grid volume; with two-way nests it includes the nests"},
         "files": files,
     }
-    write_json_atomic(out_dir / "run.json", json.loads(json.dumps(summary, default=float)))
+    write_run_json(out_dir / "run.json", summary)
     return summary

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from swe_stage.handoff import read_handoff
+from tsunami_io.handoff import read_handoff
 
 ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from swe_stage.atomic import atomic_output
+from tsunami_io.atomic import atomic_output
 
 __all__ = [
     "CONVENTIONS",
@@ -456,7 +456,7 @@ def write_handoff(
             raise HandoffError(f"handoff file {source}: global attribute '{key}' is set by the "
                                "writer and may not be passed in attrs")
     stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-    history = f"{stamp} {producer}: written by swe_stage.handoff.write_handoff"
+    history = f"{stamp} {producer}: written by tsunami_io.handoff.write_handoff"
     earlier = extra.pop("history", None)
     if earlier:
         history = f"{history}\n{earlier}"

@@ -1,4 +1,4 @@
-"""Tests for the stage-to-stage handoff file (swe_stage.handoff) and atomic writes."""
+"""Tests for the stage-to-stage handoff file (tsunami_io.handoff) and atomic writes."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from swe_stage.atomic import atomic_output, write_json_atomic
-from swe_stage.handoff import (
+from tsunami_io.atomic import atomic_output, write_json_atomic
+from tsunami_io.handoff import (
     CONVENTIONS,
     FORMAT_VERSION,
     Handoff,
