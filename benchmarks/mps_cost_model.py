@@ -1,5 +1,5 @@
-"""Cost model of the distributed E-MPS step for the seed's weak-scaling series (issue
-"Distributed-memory MPS"; DESIGN.md section 7), from costs measured on this machine.
+"""Cost model of the distributed E-MPS step for the seed's weak-scaling series (DESIGN.md
+section 7), from costs measured on this machine.
 
 The seed (FX10, one MPI rank per 16-core node, 4,194,304 particles per node, re = 2.0 l0)
 ran 50,331,648 particles on 12 nodes in 0.138 s per step and 20,132,659,200 on 4,800 nodes
@@ -39,11 +39,11 @@ on the same series, term by term, per step and per rank of n particles, P ranks:
                                                       counter, the wall scan's: (n + g) / q
                                                       buckets, Decomposition.window); q
                                                       particles per bucket (measured t_g).
-                                                      With an owner array (session 8) a
+                                                      With an owner array a
                                                       decomposition added N / q buckets
                                                       every k steps
     partition      (t_t(P) + h(P)) / k                the RCB cut tree from the rank's n / q
-                                                      occupied buckets (session 9): t_t its
+                                                      occupied buckets: t_t its
                                                       local work at P ranks (measured on one
                                                       core), h its Allreduces: 5 per level
                                                       of log2 P levels, the deepest of the
@@ -52,19 +52,23 @@ on the same series, term by term, per step and per rank of n particles, P ranks:
                                                       per k steps (a repartition at every
                                                       decomposition: the worst case)
 
-Three scenarios: "owner array" (session 8's code: a 2-layer halo, decompositions every k
-steps, a resort at every list rebuild over the window of the rank's buckets, and a global
-owner array with the decomposition's passes over the whole grid), "as built" (session 9:
-the RCB partition as a cut tree, no pass over the global grid, the tree's build instead),
-and "threaded decomposition": the change the model still shows is needed at the seed's
-sizes (the decomposition's and resort's passes run on one core of the rank, divided by
-c e once threaded).
+Three scenarios: "owner array" (a 2-layer halo, decompositions every k steps, a resort at
+every list rebuild over the window of the rank's buckets, and a global owner array with
+the decomposition's passes over the whole grid: the design before the RCB cut tree), "as
+built" (the RCB partition as a cut tree, no pass over the global grid, the tree's build
+instead), and "threaded decomposition": the change the model still shows is needed at the
+seed's sizes (the decomposition's and resort's passes run on one core of the rank, divided
+by c e once threaded).
 
-Measured inputs: t_c and t_r from the 2-rank E-MPS run of ``mps_scaling.json`` (lists
-every step; its 20 timed steps hold no decomposition, so its decomposition phase is the
-resorts); t_d from the same run of ``--decomposition-series`` (default
-``mps_scaling_session6_before.json``: the same case with one halo layer, a decomposition
-at every step), scaled for the second layer's doubled ghost exchange.
+Measured inputs, two runs of ``benchmarks/mps_scaling.py`` (E-MPS, lists every step, 1 and
+2 ranks): t_c, t_r and the packing rate from the 2-rank run of ``--scaling`` (default
+``benchmarks/results/mps_cost_model_input_two_layers.json``, the driver's 2-layer halo; its
+20 timed steps hold no decomposition, so its decomposition phase is the resorts); t_d from
+the same run of ``--decomposition-series`` (default
+``benchmarks/results/mps_cost_model_input_one_layer.json``: the same case with one halo
+layer, a decomposition at every step), scaled for the second layer's doubled ghost
+exchange. t_g (a pass over the buckets) and t_t (the cut tree's build) are measured by this
+script when it runs.
 
 Assumptions (stated, not measured): one rank per node as the seed; the network's a and B
 (defaults: 2 us and 5 GB/s, the order of FX10's Tofu links; pass your cluster's); every
@@ -75,7 +79,13 @@ margin, half the list radius, 1.155 l0, over the 0.027 l0 per step of the fastes
 of the developed 3D dam break: 0.105 l0 per 3.88 steps, measured); a share 0.62 of the
 ghosts moving (measured in the 65 k dam break: 0.60-0.65).
 
-    python benchmarks/mps_cost_model.py        # -> benchmarks/results/mps_cost_model.json
+How to run it (a minute; it reads the two input files)::
+
+    python benchmarks/mps_cost_model.py --out benchmarks/results/mps_cost_model.json
+
+What it writes: one JSON file (``--out``, default ``benchmarks/results/mps_cost_model.json``)
+with the measured inputs, the assumptions and, per scenario, the seconds per step of every
+term and the weak-scaling efficiency at each node count of the seed's series.
 """
 
 from __future__ import annotations
@@ -91,9 +101,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-SCALING = ROOT / "benchmarks" / "results" / "mps_scaling.json"
+#: an mps_scaling.py run of E-MPS, lists every step, with the driver's 2-layer halo
+SCALING = ROOT / "benchmarks" / "results" / "mps_cost_model_input_two_layers.json"
 #: the same series with one halo layer (a decomposition at every step): t_d
-DECOMPOSITION_SERIES = ROOT / "benchmarks" / "results" / "mps_scaling_session6_before.json"
+DECOMPOSITION_SERIES = ROOT / "benchmarks" / "results" / "mps_cost_model_input_one_layer.json"
 DEFAULT_OUT = ROOT / "benchmarks" / "results" / "mps_cost_model.json"
 
 #: the seed's weak-scaling series: nodes, particles (4,194,304 per node), s per step
@@ -282,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
                                            "refreshes": REFRESH_BYTES},
               "measured": costs, "scaling_started": scaling.get("started"),
               "scenarios": scenarios}
-    from swe_stage.atomic import write_json_atomic
+    from tsunami_io.atomic import write_json_atomic
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_json_atomic(args.out, result)

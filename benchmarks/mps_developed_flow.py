@@ -1,30 +1,42 @@
-"""E-MPS 3D dam break: the step of the developed flow measured, not modelled (issue: the
-MPS engine; DESIGN.md section 7).
+"""E-MPS 3D dam break: the step of the developed flow, list rebuilds included, at up to
+1.3 M particles on one core (DESIGN.md section 7: measured, never a timed test).
 
-``mps_throughput.py`` times the first steps of the collapse, where the fast set-up's list
-is not rebuilt, and models the developed flow by adding a rebuild per measured rebuild
-interval. Here the same case (``mps_throughput.dambreak_case``, fast set-up) runs at
-``--resolution`` to ``--t-developed`` (0.3 s: the surge front on its way to the far wall,
-top speed near 2 sqrt(g 2a)); the states at step ``--warmup`` (the collapse start) and at
-``--t-developed`` are kept in memory, and blocks of ``--block`` steps from each alternate,
-``--blocks`` times. A block restores its state (the lists rebuilt at the stored build
-positions, as a restart does), so every block from one state steps the same particles
-through the same rebuilds, which are timed with it. Reported per state: ns per
-particle-step in all and by phase, rebuilds per step, list entries per particle, and the
-ratio developed / collapse start, which carries the collapse-start figures of the larger
-``mps_throughput.py`` run over to its developed flow, and the rate of the fastest block
-(identical blocks: on this shared VM they scatter by up to 1.6x with the host's load).
-``--fills auto,branch,branchless`` alternates runs whose list builds use the fill choice,
-or always one fill loop (``mps_core.neighbours.FillChoice``), from both states.
+What it measures. The dam break of ``mps_throughput.dambreak_case`` (the fast set-up, a
+skin of 0.1 re; ``--relative`` for the relative rebuild test) runs at ``--resolution``
+(80: 1,305,940 particles) to ``--t-developed`` (the surge front on its way to the far wall,
+top speed near 2 sqrt(g 2a)). Two states are kept: step ``--warmup`` (the collapse start,
+where nothing has moved far enough to rebuild a list) and ``--t-developed``. Blocks of
+``--block`` steps from each state then alternate, ``--blocks`` times, on one thread. A block
+restores its state (the lists rebuilt at the stored build positions, as a restart does), so
+every block from one state steps the same particles through the same rebuilds, which are
+timed with it. The blocks do the same work, so their spread is the machine's and the
+fastest block is its speed with the core to itself.
+
+Reported per state and run: ns per particle-step in all and by phase, particle-steps and
+pairs per second per core (mean and fastest block; pairs within re at each block's end,
+summed over the pair passes, a fused pass counted once), rebuilds per step, list entries
+per particle, and the ratio developed / collapse start.
+
 ``--viscosity split,fused`` alternates runs with the viscous term in its own pass (the
 seed's step) and fused into the pressure-gradient pass (``Params.fuse_viscosity``); a
 fused run starts each block from its state with the Laplacian the seed's step would
-compute there as the carried one, so that every timed step is a fused step. The run to
-the states uses the first viscous term given (a state of a fused run carries its
-Laplacian, which the split runs drop).
+compute there as the carried one, so every timed step is a fused step. The run to the
+states uses the first viscous term given. ``--fills auto,branch,branchless`` alternates
+runs whose list builds use the fill choice or always one fill loop
+(``mps_core.neighbours.FillChoice``). ``--states DIR`` keeps the two states as checkpoints
+and reads them on later runs of the same case (the run to the developed state of 1.3 M
+particles takes over an hour on one core; the timed blocks about 10 minutes).
 
-    python benchmarks/mps_developed_flow.py --resolution 40 --blocks 10 \\
+How to run it (the figure of ``docs/performance.md``)::
+
+    python benchmarks/mps_developed_flow.py --resolution 80 --t-developed 0.25 \\
+        --blocks 5 --block 20 --relative --viscosity fused,split --states /tmp/states80 \\
         --out benchmarks/results/mps_developed_flow.json
+    python benchmarks/mps_developed_flow.py --resolution 24 --blocks 2 --out /tmp/dev.json
+
+What it writes: one JSON file (``--out``, default
+``benchmarks/results/mps_developed_flow.json``) with the figures above per state and run,
+every block's time, the case and the command.
 """
 
 from __future__ import annotations
@@ -193,7 +205,7 @@ def _headline_key(args: argparse.Namespace) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--resolution", type=int, default=40, help="a / l0 (80: 1.16 M)")
+    p.add_argument("--resolution", type=int, default=40, help="a / l0 (80: 1.3 M particles)")
     p.add_argument("--warmup", type=int, default=5, help="steps to the collapse-start state")
     p.add_argument("--t-developed", type=float, default=0.3, help="s, the developed state")
     p.add_argument("--blocks", type=int, default=10)
@@ -224,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
                   load_average_1min_after=os.getloadavg()[0],
                   command=" ".join(["python", "benchmarks/mps_developed_flow.py",
                                     *(argv if argv is not None else sys.argv[1:])]))
-    from swe_stage.atomic import write_json_atomic
+    from tsunami_io.atomic import write_json_atomic
 
     write_json_atomic(args.out, result)
     for name, rec in result["states"].items():

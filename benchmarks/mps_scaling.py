@@ -1,5 +1,8 @@
-"""Strong and weak scaling of the distributed MPS driver (issue "Distributed-memory MPS";
-DESIGN.md section 7: measured, never a timed test).
+"""Strong and weak scaling of the distributed MPS driver from separate runs (DESIGN.md
+section 7: measured, never a timed test). On a machine whose speed drifts, the strong
+scaling of ``mps_parallel_efficiency.py`` (serial and distributed blocks alternated in one
+``mpiexec``) is the sounder figure; this script also gives weak scaling and the halo's
+measured costs, and its runs are the inputs of ``mps_cost_model.py``.
 
 Case: the E-MPS 3D dam break (column a x 2a high against the left wall of a 4.5 a tank,
 ``--breadth`` l0 wide, l0 = a / ``--resolution``, collision model on, lists every step),
@@ -30,9 +33,23 @@ migrated particles; plus the serial :class:`~mps_core.simulation.Simulation` on 
 the results; the script refuses to start when it exceeds ``--max-load`` (default 0.5), as
 other work on the cores would be measured too.
 
-    python benchmarks/mps_scaling.py                       # -> benchmarks/results/mps_scaling.json
-    python benchmarks/mps_scaling.py --repeats 1 --schemes emps      # one quick series
-    python benchmarks/mps_scaling.py --ranks 1 2 4 --resolution 32 --steps 40
+``--repeats`` rounds each run one of every configuration in turn, so the ratios can be
+taken per round (``efficiency_paired``) and between the fastest runs
+(``efficiency_fastest``) as well as between the medians.
+
+How to run it (the figures of ``docs/parallel.md``)::
+
+    python benchmarks/mps_scaling.py --max-load 9 --repeats 5 --schemes emps \\
+        --out benchmarks/results/mps_scaling.json
+    python benchmarks/mps_scaling.py --max-load 9 --repeats 3 --schemes simps --steps 10 \\
+        --out benchmarks/results/mps_scaling_simps.json
+    python benchmarks/mps_scaling.py --repeats 1 --schemes emps --out /tmp/scaling.json
+    python benchmarks/mps_scaling.py --ranks 1 2 4 --resolution 32 --steps 40 --out /tmp/s.json
+
+What it writes: one JSON file (``--out``, default ``benchmarks/results/mps_scaling.json``)
+with, per scheme, the serial run, the ceiling, the strong and the weak series (seconds per
+step, efficiencies, phases, ghosts, rebalances, the halo's measured refresh and reduction
+costs), the load average and the command.
 """
 
 from __future__ import annotations

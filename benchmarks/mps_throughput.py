@@ -1,54 +1,56 @@
-"""MPS engine throughput and memory (issue: the MPS engine; DESIGN.md section 7).
+"""MPS engine throughput and memory per particle (DESIGN.md section 7: measured, never a
+timed test).
 
-Cases
+What it measures, by case (``--cases``):
 
-* ``dambreak``: E-MPS 3D dam break at re = 2.1 l0 (column a x a x 2a against the wall of a
-  2a x a tank, a = 1 m, l0 = a / ``--resolution``; 80 gives 1.02 M fluid and 1.16 M
-  particles in all), collision model on, as a production run steps it. Two set-ups of
-  the neighbour list: ``fast`` (rebuilt when a particle has moved half the skin, skin =
-  ``FAST_SKIN`` re) and ``lean`` (rebuilt every step at the exact radius, no skin: least
-  memory), and ``relative``: ``fast`` with ``rebuild_check = "relative"`` (the rebuild
-  test bounds the displacement of particles relative to their neighbours,
-  :mod:`mps_core.skin`). Reported: particle-steps per second per core (all particles,
-  walls and dummies included, as the seed counts them), pair interactions per second per core (pairs
-  within the pass radius, summed over the number-density, pressure-gradient and
-  viscosity passes of a step), the phase split, the rebuild interval, and the peak
-  memory per particle (peak RSS of the worker process minus its RSS after compiling the
-  kernels on a small case, over the particle count). The timed steps are the first of
-  the collapse, where nothing has moved half the skin yet, so the fast set-up does not
-  rebuild in them; its ``developed_*`` figures add the cost of a rebuild (timed at the
-  end) once per ``rebuild_interval`` steps, the interval of the developed flow measured
-  on a coarse run of the same case (``rebuild_interval`` in the JSON; for ``relative``
-  ``rebuild_interval_relative``, which also counts the relative tests per step, each
-  charged at its cost timed at the end). That rebuild is timed on the collapse-start
-  state; ``mps_developed_flow.py`` measures steps of the developed flow itself, rebuilds
-  included.
+* ``dambreak``: the E-MPS 3D dam break at re = 2.1 l0 (column a x a x 2a against the wall of
+  a 2a x a tank, a = 1 m, l0 = a / ``--resolution``; 80 gives 1,024,000 fluid and 1,305,940
+  particles in all), collision model on, as a production run steps it. List set-ups
+  (``--setups``): ``fast`` (rebuilt when a particle has moved half the skin, skin =
+  ``FAST_SKIN`` re), ``lean`` (rebuilt every step at the exact radius, no skin: least
+  memory) and ``relative`` (``fast`` with ``rebuild_check = "relative"``,
+  :mod:`mps_core.skin`). Reported per run: particle-steps per second per core (all
+  particles, walls and dummies included, as the seed counts them), pairs within the pass
+  radius per second per core (summed over the number-density, pressure-gradient and
+  viscosity passes of a step; a fused pass once), the phase split, and the peak memory per
+  particle (peak RSS of the worker minus its RSS after compiling the kernels on a small
+  case, over the particle count). The timed steps are the first of the collapse, where the
+  fast set-up does not rebuild; its ``developed_*`` figures add a rebuild (timed at the
+  end) per ``rebuild_interval`` steps, measured on a coarse run of the same case. For the
+  step of the developed flow itself, rebuilds included, see ``mps_developed_flow.py``.
 * ``seed_table``: the seed's CPU comparison: 51^3 = 132,651 particles on the lattice of
   the unit cube, re = 4.1 l0, particle order shuffled at random, 100 E-MPS steps, the
   list rebuilt every step; "standard MPS" (original MPS operators) and "high-order MPS"
   (LS-MPS order 2 gradient and Laplacian), each with the Direct (counting-sort reorder
   by bucket) and the Indirect (linked list, particles left in the shuffled order)
-  neighbour access. The seed: Core i7-3820 (4 cores), Direct 135.79 s / 183.89 s,
-  Indirect 531.18 s / 586.92 s.
+  neighbour access (``--modes``). The seed: Core i7-3820 (4 cores), Direct 135.79 s /
+  183.89 s, Indirect 531.18 s / 586.92 s.
 
 Every measurement runs in its own worker process (fresh memory, its own thread count).
 Timings are wall clock over the timed steps after warm-up steps that compile the kernels.
-
 ``--viscosity split,fused`` runs every dam-break measurement with the viscous term in its
 own pass (the seed's step) and fused into the pressure-gradient pass
-(``Params.fuse_viscosity``), one after the other; a fused step has one pair pass fewer,
-and its pairs count once.
-``--ab DIR`` runs every dam-break measurement also with the ``mps_core`` package found in
-``DIR`` (e.g. a ``git worktree`` of an older commit), right after this checkout's, so that
-both see the same machine; rows carry ``side`` A (this checkout) or B.
+(``Params.fuse_viscosity``). ``--ab DIR`` runs every dam-break measurement also with the
+``mps_core`` package found in ``DIR`` (e.g. a ``git worktree`` of an older commit), right
+after this checkout's, so that both see the same machine; rows carry ``side`` A (this
+checkout) or B.
 
-Usage::
+How to run it (the figures of ``docs/performance.md``)::
 
-    python benchmarks/mps_throughput.py --out benchmarks/results/mps_throughput.json
-    python benchmarks/mps_throughput.py --quick --out /tmp/mps_quick.json
-    git worktree add /tmp/mps_before 13088c0
-    python benchmarks/mps_throughput.py --cases dambreak --threads 1 --ab /tmp/mps_before \
-        --out benchmarks/results/mps_dambreak_ab.json
+    python benchmarks/mps_throughput.py --cases dambreak --setups lean --threads 1 \\
+        --viscosity split,fused --steps 10 --out benchmarks/results/mps_throughput.json
+    python benchmarks/mps_throughput.py --cases seed_table --modes direct --threads 2 \\
+        --out benchmarks/results/mps_seed_table_direct.json
+    python benchmarks/mps_throughput.py --cases seed_table --modes indirect --threads 2 \\
+        --out benchmarks/results/mps_seed_table_indirect.json
+    python benchmarks/mps_throughput.py --quick --out /tmp/mps_quick.json   # a smoke run
+    git worktree add /tmp/mps_before <commit>          # side by side with an older tree
+    python benchmarks/mps_throughput.py --cases dambreak --threads 1 --ab /tmp/mps_before \\
+        --out /tmp/mps_ab.json
+
+What it writes: one JSON file (``--out``; nothing is written without it) with the machine
+(CPU model, load, commit), the reference figures, one row per dam-break and seed-table
+run, and the measured rebuild intervals.
 """
 
 from __future__ import annotations

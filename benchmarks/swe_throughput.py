@@ -20,10 +20,24 @@ kernels and develops the wave, and separately as the kernels alone on the same s
 Every case runs with 1 numba thread and with 2 (``--threads``). Timings are the best and
 the median of ``--repeats`` blocks of ``--steps`` steps. Per core = per thread.
 
-Usage::
+``--ab DIR`` alternates every case between this checkout (A) and the ``swe_stage``
+package under ``DIR`` (B, e.g. a ``git worktree`` of an older commit), ``--ab-rounds``
+runs of each side, one subprocess per run, and keeps the best of each, so both sides see
+the same machine.
+
+How to run it::
 
     python benchmarks/swe_throughput.py --out benchmarks/results/swe_throughput.json
-    python benchmarks/swe_throughput.py --quick --out /tmp/swe_quick.json
+    python benchmarks/swe_throughput.py --quick --out /tmp/swe_quick.json      # a smoke run
+    git worktree add /tmp/swe_before <commit>           # side by side with an older tree
+    python benchmarks/swe_throughput.py --ab /tmp/swe_before --ab-rounds 3 --threads 1,2 \\
+        --ab-label "what B is" --out benchmarks/results/swe_throughput.json
+
+What it writes: one JSON file (``--out``; nothing is written without it) with the machine
+(CPU, numpy and numba versions, commit), the JAGURS reference and the targets, and per case
+and thread count the cell updates per second per core (best and median block), the same
+for the kernels alone, and the cell updates per CPU-second; with ``--ab`` both sides and
+their ratio.
 """
 
 from __future__ import annotations

@@ -1,52 +1,56 @@
-"""Strong-scaling efficiency of the distributed MPS driver measured by alternation (issue
-"Distributed-memory MPS"; DESIGN.md section 7: measured, never a timed test).
+"""Strong-scaling efficiency of the distributed MPS driver, measured by alternation in one
+``mpiexec`` (DESIGN.md section 7: measured, never a timed test).
 
-On a shared VM whose speed drifts by tens of percent within a minute, a serial run and a
-2-rank run made a minute apart compare the machine's moods as much as the code. Here one
-``mpiexec -n R`` holds both: the serial :class:`~mps_core.simulation.Simulation` on rank 0
-and the :class:`~mps_core.parallel.driver.ParallelSimulation` on all ranks, built from the
-same case (``mps_scaling._case``), and the script alternates blocks of ``--block`` steps:
-the serial run on rank 0 (the other ranks sleep in a polled ``Ibarrier``, leaving their
-cores idle, as in a serial run), then the distributed run on all ranks. Both runs step
-through the same states (the driver equals the serial run to the bit), so block k of
-either does the same work. Reported: efficiency = sum of serial block times / (R x sum of
-distributed block times), and the median and spread of the per-block ratios.
+What it measures. On a shared VM whose speed drifts by tens of percent within a minute, a
+serial run and a 2-rank run made a minute apart compare the machine's moods as much as the
+code. Here one ``mpiexec -n R`` holds both: the serial
+:class:`~mps_core.simulation.Simulation` on rank 0 and the
+:class:`~mps_core.parallel.driver.ParallelSimulation` on all ranks, built from the same case
+(``mps_scaling._case``: the 3D dam break in a channel ``--breadth-cells`` l0 wide, l0 = a /
+``--resolution``), and the script alternates blocks of ``--block`` steps: the serial run on
+rank 0 (the other ranks sleep in a polled ``Ibarrier``, leaving their cores idle, as in a
+serial run), then the distributed run on all ranks. Both runs step through the same states
+(the driver equals the serial run to the bit), so block k of either does the same work.
+Reported: ``efficiency`` = sum of serial block times / (R x sum of distributed block
+times), and the median and quartiles of the per-block ratios.
 
-``--ceiling`` adds a third block type: every rank steps its own serial copy of the case at
-once, as R independent jobs would. The block lasts as long as its slowest copy, so
+``--ceiling`` adds a third block type: every rank steps its own serial copy of the whole
+case at once, as R independent jobs would. The block lasts as long as its slowest copy, so
 ``concurrency`` = sum of serial block times / sum of those slowest times is what this
-machine gives R independent runs against one alone (where the ranks' speeds vary on
-their own, a run that waits for its slowest rank at every exchange does no better; each
-copy is the whole case, twice a 2-rank share's memory), and
-``efficiency_vs_concurrent_serial`` = sum of slowest-copy times / (R x sum of distributed
-block times) is the distributed run's own share of the loss.
+machine gives R independent runs against one alone (a run that waits for its slowest rank
+at every exchange does no better), and ``efficiency_vs_concurrent_serial`` = sum of
+slowest-copy times / (R x sum of distributed block times) is the distributed run's own
+share of the loss.
 
 ``--tied`` (with ``--ceiling``) adds a fourth: the same serial copies, but every rank enters
-a ``Barrier`` after each phase of the step (viscosity, number density, pressure,
-gradient) and at the step's end, where the distributed step exchanges halos or reduces.
-Each copy does the same work, so what the tied block loses against the free one
-(``sync_ceiling`` = sum of slowest free copies / sum of tied blocks) is what this
-machine's independent fluctuations of the two cores cost a code that synchronises there,
-whatever its communication; ``efficiency_vs_tied_copies`` = sum of tied blocks / (R x sum
-of distributed blocks) is the loss that remains the code's own (halo packing, the
-decomposition, the reductions' latency, imbalance). A copy's phases are the whole case's,
-twice a 2-rank share's, so the ceiling is an estimate (shorter phases fluctuate more
-relative to their length). The copies step through the serial run's states: block k of
-the free copies and block k of the tied ones both start from the state the serial run had
-at its block k (the copy's own state, kept before the free block and loaded again before
-the tied one, outside the clocks), so every block type does the same work. (Until
-session 17, with ``--tied``, the copies stepped on twice as fast as the serial run, through
-later states of the flow with other list rebuilds: at 65 k particles a 5-step block with a
-rebuild takes 1.8x one without.)
+a ``Barrier`` after each phase of the step (viscosity, number density, pressure, gradient)
+and at the step's end, where the distributed step exchanges halos or reduces.
+``sync_ceiling`` = sum of slowest free copies / sum of tied blocks is what the cores'
+independent fluctuations cost a code that synchronises there, whatever its communication;
+``efficiency_vs_tied_copies`` = sum of tied blocks / (R x sum of distributed blocks) is the
+loss that remains the code's own (halo packing, the decomposition, the reductions'
+latency, imbalance). Block k of the free copies and block k of the tied ones both start
+from the state the serial run had at its block k (the copy's state is kept before the free
+block and loaded again before the tied one, outside the clocks; ``same_time_twin`` checks
+that the copies end on the serial run's time), so every block type does the same work.
 
-The per-rank phase timers of every run cover the timed blocks (not the warm-up).
 ``--sites`` also times every collective of the distributed run's timed blocks by the
-driver function that called it (``collective_sites_per_rank``: ms and calls per step):
-a collective lasts as long as its wait for the slowest rank, so this says at which
-synchronisation point the ranks lose their time.
+driver function that called it (``collective_sites_per_rank``: ms and calls per step). A
+collective lasts as long as its wait for the slowest rank, so this says at which
+synchronisation point the ranks lose their time. The per-rank phase timers of every run
+cover the timed blocks (not the warm-up).
 
-    mpiexec -n 2 python benchmarks/mps_scaling_alternate.py --blocks 20 --block 5
-    (or without mpiexec: the script launches itself with the mpich wheel's mpiexec)
+How to run it (the 305 k-particle case of ``docs/parallel.md``; without ``mpiexec`` the
+script launches itself on ``--ranks`` ranks with the mpich wheel's ``mpiexec``)::
+
+    python benchmarks/mps_parallel_efficiency.py --resolution 56 --ceiling --tied \\
+        --rebuild auto --warmup 1500 --blocks 16 --block 10 --fuse-viscosity --sites \\
+        --out benchmarks/results/mps_parallel_efficiency.json
+    python benchmarks/mps_parallel_efficiency.py --blocks 20 --block 5   # a quick 65 k run
+
+What it writes: one JSON file (``--out``, default
+``benchmarks/results/mps_parallel_efficiency.json``) with the figures above, every block's
+time, the phase timers per rank and the driver's ``parallel_stats()``.
 """
 
 from __future__ import annotations
@@ -62,7 +66,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_OUT = ROOT / "benchmarks" / "results" / "mps_scaling_alternate.json"
+DEFAULT_OUT = ROOT / "benchmarks" / "results" / "mps_parallel_efficiency.json"
 
 
 def _idle_until_all(comm) -> None:
@@ -327,11 +331,11 @@ def main(argv: list[str] | None = None) -> int:
     result = worker_or_launch(worker, args, argv, Path(__file__))
     if result is None:
         return 0 if args.worker else 1
-    from swe_stage.atomic import write_json_atomic
+    from tsunami_io.atomic import write_json_atomic
 
     write_json_atomic(args.out, result)
     q = result["efficiency_block_quartiles"]
-    print(f"mps_scaling_alternate: {result['scheme']} {result['rebuild']}, {args.ranks} ranks: "
+    print(f"mps_parallel_efficiency: {result['scheme']} {result['rebuild']}, {args.ranks} ranks: "
           f"serial {result['serial_s_per_step'] * 1e3:.1f} ms/step, distributed "
           f"{result['parallel_s_per_step'] * 1e3:.1f} ms/step, efficiency "
           f"{result['efficiency']:.3f} (blocks: median {result['efficiency_block_median']:.3f},"
