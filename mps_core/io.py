@@ -28,6 +28,12 @@ int32 on disk: XDMF's 1-byte types are read differently by different readers (ol
 builds read a 1-byte dataset declared ``Int`` into 4-byte slots; ``Char`` becomes a VTK char
 array; meshio knows only ``Int``/1), while ``Int``/4 means the same to all of them.
 
+Each grid lists ``position`` a second time, as a Vector attribute on the nodes (the same
+dataset): meshio's ``TimeSeriesReader`` reads the geometry of the first grid only, and the
+attributes of every step, so a meshio user follows the particles through
+``point_data["position"]``; ParaView and VTK's ``vtkXdmfReader`` move the points by the
+geometry of each step.
+
 The explicit ``/connectivity`` (gzip, shuffled: a few hundred bytes per million particles)
 is there because ParaView's Xdmf3 reader makes one vertex cell per connectivity entry and
 no cell at all for a Polyvertex topology without data; points without cells do not render.
@@ -289,6 +295,11 @@ class SnapshotWriter:
         geom = ET.SubElement(grid, "Geometry", {"GeometryType": "XYZ"})
         pos = arrays["position"]
         geom.append(_data_item(f"{rel}:/position", pos.shape, pos.dtype))
+        # the positions once more as a point attribute: meshio's time-series reader takes
+        # the geometry of the first grid only and reads the attributes of every step
+        attr = ET.SubElement(grid, "Attribute", {"Name": "position", "AttributeType": "Vector",
+                                                 "Center": "Node"})
+        attr.append(_data_item(f"{rel}:/position", pos.shape, pos.dtype))
         for name, a in arrays.items():
             if name in _RESERVED:
                 continue

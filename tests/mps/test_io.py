@@ -127,7 +127,9 @@ def test_xdmf_references_existing_datasets_with_matching_shapes_and_types(tmp_pa
         assert int(topo.get("NumberOfElements")) == p.size
         assert grid.find("Geometry").get("GeometryType") == "XYZ"
         names = {a.get("Name"): a for a in grid.findall("Attribute")}
-        assert set(names) == {"velocity", "pressure", "number_density", "kind", "gid"}
+        assert set(names) == {"position", "velocity", "pressure", "number_density", "kind",
+                              "gid"}
+        assert names["position"].get("AttributeType") == "Vector"
         assert names["velocity"].get("AttributeType") == "Vector"
         assert all(names[k].get("AttributeType") == "Scalar"
                    for k in ("pressure", "number_density", "kind", "gid"))
