@@ -170,12 +170,12 @@ def _schema_keys(node: dict, defs: dict) -> set[str]:
     return keys
 
 
-def test_readme_key_table_matches_the_stage1_schema():
-    """The README's table of stage-1 keys names every key of the schema, and no other."""
+def test_docs_key_table_matches_the_stage1_schema():
+    """The table of stage-1 keys in docs/stage1.md names every key of the schema, and no other."""
     schema = yaml.safe_load((ROOT / "swe_stage" / "stage1.schema.yaml").read_text())
     keys = _schema_keys(schema, schema.get("definitions", {}))
-    text = (ROOT / "README.md").read_text()
-    table = text.split("### Stage-1 keys", 1)[1].split("\n## ", 1)[0]
+    text = (ROOT / "docs" / "stage1.md").read_text()
+    table = text.split("## Config keys", 1)[1].split("\n## ", 1)[0]
     documented = set()
     for row in re.findall(r"^\| (.+?) \|", table, re.M)[1:]:  # first column, after the header
         for token in re.findall(r"`([^`]+)`", row):
