@@ -5,12 +5,15 @@
 
 CONFIG is the pipeline config (the stage reads its ``stage1`` section) or a file holding only
 that section. An invalid config is refused before any work: one message naming the key,
-exit status 2, nothing written.
+exit status 2, nothing written; the output directory is created (or checked writable)
+before the run. SIGINT and SIGTERM end the run at any moment with exit status 130 and 143:
+a file is never left half written under its name, nor a temporary file behind.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from pathlib import Path
 
@@ -30,11 +33,27 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the exit status (0 ok, 1 run failed, 2 bad input)."""
+    """Entry point; returns the exit status (0 ok, 1 run failed, 2 bad input, 130/143
+    ended by SIGINT/SIGTERM)."""
+    from tsunami_io.signals import Interrupted, exit_code, handle_signals
+
+    with handle_signals():
+        try:
+            return _main(argv)
+        except Interrupted as exc:
+            print(f"swe-stage: {exc}", file=sys.stderr)
+            return exit_code(exc)
+        except KeyboardInterrupt:
+            print("swe-stage: interrupted", file=sys.stderr)
+            return 130
+
+
+def _main(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     import yaml
 
-    from swe_stage.config import ConfigError, build, load
+    from swe_stage.config import SCENARIO_PATTERN, ConfigError, build, load
+    from tsunami_io.inputs import InputError, prepare_output_dir, remove_if_empty
 
     try:
         section, base = load(args.config)
@@ -52,7 +71,16 @@ def main(argv: list[str] | None = None) -> int:
         with open(args.config) as fh:
             doc = yaml.safe_load(fh) or {}
         scenario = str(doc.get("scenario", Path(args.config).stem))
+    elif not re.fullmatch(SCENARIO_PATTERN, scenario):
+        print(f"swe-stage: config error: --scenario: {scenario!r} is not a scenario name "
+              "(letters, digits, '_', '-', '.')", file=sys.stderr)
+        return 2
     out = Path(args.out) if args.out else Path("results") / scenario / "stage1"
+    try:
+        created = prepare_output_dir(out, "--out")
+    except InputError as exc:
+        print(f"swe-stage: config error: {exc}", file=sys.stderr)
+        return 2
 
     from swe_stage.runner import execute
     from swe_stage.solver import SimulationUnstable
@@ -61,8 +89,12 @@ def main(argv: list[str] | None = None) -> int:
         summary = execute(sim, plan, out, scenario=scenario,
                           progress=False if args.no_progress else None)
     except SimulationUnstable as exc:
+        remove_if_empty(created)
         print(f"swe-stage: {exc}", file=sys.stderr)
         return 1
+    except BaseException:
+        remove_if_empty(created)
+        raise
     mb = summary["mass_balance"]
     rel = mb["relative_residual"]
     rate = summary["cell_updates_per_s"] or 0.0

@@ -7,6 +7,7 @@ before any work is done; the CLI turns it into one message and exit status 2.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -14,7 +15,15 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from tsunami_io.inputs import first_nonfinite, yaml_error_line
+
 SECTION = "stage1"
+#: top-level keys of a pipeline config (workflow/schemas/config.schema.yaml lists the same)
+PIPELINE_KEYS = ("scenario", "stage1", "stage2", "stage3", "compare")
+#: most cells of all grids together (a typo in nx or ny would exhaust the memory)
+MAX_CELLS = 200_000_000
+#: a scenario name (it names the results directory)
+SCENARIO_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_.-]*"
 
 
 class ConfigError(ValueError):
@@ -41,12 +50,24 @@ def load(path: str | Path) -> tuple[dict, Path]:
     if not path.is_file():
         raise ConfigError(str(path), "config file does not exist")
     try:
-        with open(path) as fh:
+        with open(path, encoding="utf-8") as fh:
             doc = yaml.safe_load(fh)
     except yaml.YAMLError as exc:
-        raise ConfigError(str(path), f"not valid YAML: {exc}") from exc
+        raise ConfigError(str(path), f"not valid YAML: {yaml_error_line(exc)}") from None
+    except (UnicodeDecodeError, OSError) as exc:
+        raise ConfigError(str(path), f"cannot read the config: {exc}") from None
     if not isinstance(doc, dict):
         raise ConfigError(str(path), "the config must be a mapping")
+    if SECTION in doc:
+        unknown = [str(k) for k in doc if k not in PIPELINE_KEYS]
+        if unknown:
+            raise ConfigError(unknown[0], f"unknown top-level key (allowed: "
+                              f"{', '.join(PIPELINE_KEYS)})")
+        scenario = doc.get("scenario")
+        if scenario is not None and not (isinstance(scenario, str)
+                                         and re.fullmatch(SCENARIO_PATTERN, scenario)):
+            raise ConfigError("scenario", f"{scenario!r} is not a scenario name (letters, "
+                              "digits, '_', '-', '.'; starts with a letter or digit)")
     section = doc[SECTION] if SECTION in doc else doc
     if not isinstance(section, dict):
         raise ConfigError(SECTION, "must be a mapping")
@@ -61,8 +82,13 @@ def _key(path) -> str:
 
 
 def validate_schema(section: dict) -> None:
-    """JSON-schema check; the first error (deepest path) becomes a ConfigError."""
+    """Finite numbers, then the JSON schema: the first error (deepest path) becomes a
+    ConfigError naming its key."""
     import jsonschema
+
+    bad = first_nonfinite(section, SECTION)
+    if bad is not None:
+        raise ConfigError(*bad)
 
     validator = jsonschema.Draft7Validator(schema())
     errors = sorted(validator.iter_errors(section), key=lambda e: (-len(e.path), str(e.path)))
@@ -114,6 +140,8 @@ def layout(section: dict) -> list:
     by_name: dict[str, GridSpec] = {}
     for k, g in enumerate(section["grids"]):
         key = f"{SECTION}.grids[{k}]"
+        if g["name"] in by_name:
+            raise ConfigError(f"{key}.name", f"grid name {g['name']!r} is already used")
         parent = g.get("parent")
         ratio = int(g.get("ratio", 3))
         if parent is None:
@@ -145,12 +173,25 @@ def layout(section: dict) -> list:
         link_nests(specs)
     except GridError as exc:
         raise ConfigError(exc.key, str(exc).split(": ", 1)[1]) from exc
+    cells = sum(spec.nx * spec.ny for spec in specs)
+    if cells > MAX_CELLS:
+        raise ConfigError(f"{SECTION}.grids", f"{cells:.3g} cells in all, more than "
+                          f"{MAX_CELLS:.3g} (check nx and ny)")
     root = specs[0]
+    seen: dict[str, int] = {}
     for k, gauge in enumerate(section.get("gauges", [])):
+        if gauge["name"] in seen:
+            raise ConfigError(f"{SECTION}.gauges[{k}].name", f"gauge name {gauge['name']!r} "
+                              f"is already used by gauges[{seen[gauge['name']]}]")
+        seen[gauge["name"]] = k
         if not root.contains(np.array([gauge["x"]]), np.array([gauge["y"]]), 0.5)[0]:
             raise ConfigError(f"{SECTION}.gauges[{k}]", f"gauge '{gauge['name']}' at "
                               f"({gauge['x']:g}, {gauge['y']:g}) is outside the grids")
     if "handoff" in section:
+        name = section["handoff"].get("file", "handoff_stage2.nc")
+        if Path(name).name != name or name in (".", ".."):
+            raise ConfigError(f"{SECTION}.handoff.file", f"{name!r} must be a file name "
+                              "without a directory: the handoff is written into --out")
         handoff_points(section["handoff"], specs)
     return specs
 

@@ -8,7 +8,8 @@ the same file system, which is why the temporary lives in the same directory). A
 exception part way through leaves no half-written file under the final name, so Snakemake (or
 the next stage) never mistakes a truncated file for a finished one.
 
-Standard library only; importable by both ``swe_stage`` and ``mps_core``.
+Standard library only (and :mod:`tsunami_io.signals`); importable by both ``swe_stage``
+and ``mps_core``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import secrets
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from tsunami_io.signals import deferred_signals
 
 __all__ = ["atomic_output", "temporary_name", "write_json_atomic"]
 
@@ -56,8 +59,18 @@ def atomic_output(path: str | os.PathLike[str], *, fsync: bool = True) -> Iterat
     with :func:`os.replace`, replacing any previous file. If the block raises, the temporary
     is removed, ``path`` is left untouched, and the exception propagates. Parent directories
     of ``path`` are created as needed.
+
+    SIGINT and SIGTERM are held while the block runs and delivered once the file is
+    published or removed (:func:`tsunami_io.signals.deferred_signals`): a signal never
+    interrupts a netCDF or HDF5 writer, and never leaves the temporary behind.
     """
-    target = Path(path)
+    with deferred_signals():
+        with _publish(Path(path), fsync) as tmp:
+            yield tmp
+
+
+@contextlib.contextmanager
+def _publish(target: Path, fsync: bool) -> Iterator[Path]:
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = temporary_name(target)
     try:
