@@ -35,7 +35,7 @@ from mps_core.neighbours import (
     NeighbourList,
     NeighbourSearch,
 )
-from mps_core.particles import DUMMY, FIELDS, FLUID, KIND_NAMES, WALL, Particles
+from mps_core.particles import BUFFER, DUMMY, FIELDS, FLUID, KIND_NAMES, WALL, Particles
 from mps_core.schemes import Scheme, StepState, get_scheme
 from mps_core.schemes import kernels as sk
 from mps_core.skin import RelativeCheck
@@ -69,6 +69,29 @@ class StepLoop:
     checks (``_check``), and the hooks below, which are no-ops in a serial run; the
     distributed driver refreshes the ghosts and decides dt and the rebuilds over the
     ranks."""
+
+    #: the open boundaries (:class:`mps_core.boundaries.OpenBoundary`) of the run
+    boundaries: tuple = ()
+
+    def _apply_open_boundaries(self) -> None:
+        """The open boundaries' life cycle before a rebuild (serial: :class:`Simulation`)."""
+
+    def _prescribe_pressure(self, t: float) -> None:
+        """Hand the scheme the buffer particles' hydrostatic pressure at t."""
+        if not self.boundaries:
+            return
+        g = -float(self.params.gravity_at(t)[-1])
+        rows, values = [], []
+        for b in self.boundaries:
+            r, v = b.pressure(t, self.particles, g, self.params.rho)
+            rows.append(r)
+            values.append(v)
+        self.scheme.prescribed = (np.concatenate(rows), np.concatenate(values))
+
+    def _advance_open_boundaries(self, dt: float) -> None:
+        """Move the buffer particles with the imposed velocity over the step."""
+        for b in self.boundaries:
+            b.advance(self.particles, self.time, dt)
 
     def _global_max(self, value: float) -> float:
         """The largest of ``value`` over the ranks (serial: itself)."""
@@ -210,6 +233,7 @@ class StepLoop:
         t0, nested = clock(), self._nested_s()
         if self._state is None or p.rebuild == "step" or self._need_rebuild():
             self._refresh_stale_ghosts(pt)  # a list built from the ghosts' r^k
+            self._apply_open_boundaries()
             self._rebuild()
         st = self._state
         t1 = clock()
@@ -266,6 +290,7 @@ class StepLoop:
                 # ghosts as they are)
                 self._refresh(pt, ("x", "v"))
             st = None  # let the old lists go before the new ones are allocated
+            self._apply_open_boundaries()
             self._rebuild()
             st = self._state  # a new list: n* from it, in its order (n_ready is False)
         t6 = clock()
@@ -278,6 +303,7 @@ class StepLoop:
             t6 = t7
 
         nested = self._nested_s()
+        self._prescribe_pressure(self.time + dt)
         self.scheme.pressure(pt, st, dt)
         st.n_ready = False  # the positions move on
         t7 = clock()
@@ -292,6 +318,7 @@ class StepLoop:
             self._refresh(pt, ("x", "v"))  # u^{k+1}, r^{k+1}: the next viscosity pass reads them
         else:  # the next predictor reads no neighbour: refreshed only if a rebuild comes first
             self._ghosts_stale = True
+        self._advance_open_boundaries(dt)
         t9 = clock()
 
         self.time += dt
@@ -321,7 +348,8 @@ class Simulation(StepLoop):
     that set it), ``timers`` (seconds per phase), ``particles`` (reordered in place).
     """
 
-    def __init__(self, particles: Particles, params, scheme: str | Scheme | None = None):
+    def __init__(self, particles: Particles, params, scheme: str | Scheme | None = None,
+                 boundaries=()):
         if particles.dim != params.dim:
             raise ValueError(f"particles are {particles.dim}D, params.dim is {params.dim}")
         self.params = params
@@ -347,6 +375,8 @@ class Simulation(StepLoop):
         # removes or replaces particles (inflow, outflow) must set it to None (a scan)
         self._walls: np.ndarray | None = None
         self._relative = RelativeCheck()  # rebuild_check = "relative"
+        self._drift: np.ndarray | None = None  # fluid and buffer: the rebuild test's rows
+        self._attach_boundaries(boundaries)
         self._check(phase="initial state")
 
     # setup ------------------------------------------------------------------------------
@@ -371,6 +401,36 @@ class Simulation(StepLoop):
     def fluid_mass(self) -> float:
         """Fluid mass ρ l0^d N (MPS particles carry equal, constant mass)."""
         return self.params.particle_mass() * int(np.count_nonzero(self.particles.kind == FLUID))
+
+    # open boundaries -------------------------------------------------------------------
+    def _attach_boundaries(self, boundaries) -> None:
+        """Number the gids each open boundary creates: above every gid of the initial
+        state, in cells of their own (:mod:`mps_core.lifecycle`)."""
+        self.boundaries = tuple(boundaries)
+        if not self.boundaries:
+            return
+        base = int(self.particles.gid.max()) + 1 if self.particles.size else 0
+        total = sum(b.n_cells for b in self.boundaries)
+        offset = 0
+        for b in self.boundaries:
+            b.attach(base, offset, total)
+            offset += b.n_cells
+
+    def _apply_open_boundaries(self) -> None:
+        """Each open boundary's life cycle (conversions, creations, deletions) at the
+        present time; a changed particle set drops the carried dummy-wall rows and sets
+        the counts that the checks compare against."""
+        if not self.boundaries:
+            return
+        g = -float(self.params.gravity_at(self.time)[-1])
+        changed = False
+        for b in self.boundaries:
+            changed |= b.update(self.particles, self.step_count, self.time, g,
+                                self.params.rho)
+        if changed:
+            self._walls = None
+            self._state = None
+            self.counts = self._kind_counts()
 
     # neighbour lists ----------------------------------------------------------------------
     def _rebuild(self) -> None:
@@ -400,7 +460,16 @@ class Simulation(StepLoop):
             walls = self.search.nearest(pt, DUMMY, WALL)
         self._walls = walls
         self._state = StepState.build(pt, nl.start, nl.index, self.scheme.refs, walls)
+        self._after_lists()
         self.rebuilds += 1
+
+    def _after_lists(self) -> None:
+        """The open boundaries find their buffer rows; the rebuild test's rows get the
+        buffer particles, which move too."""
+        for b in self.boundaries:
+            b.after_rebuild(self.particles)
+        self._drift = (self._state.moving | (self.particles.kind == BUFFER)
+                       if self.boundaries else None)
 
     def _restore_lists(self) -> None:
         """Rebuild the lists at the stored build positions (restart in 'auto' mode: the
@@ -410,6 +479,7 @@ class Simulation(StepLoop):
         nl = self.search.update(pt, skip_kind=DUMMY, at="x_build")
         walls = self._walls = self.search.nearest(pt, DUMMY, WALL)
         self._state = StepState.build(pt, nl.start, nl.index, self.scheme.refs, walls)
+        self._after_lists()
 
     def _rebuild_due(self, hits: float) -> tuple[bool, float]:
         """(:meth:`_need_rebuild`, ``hits``): a distributed driver decides both over the
@@ -419,8 +489,8 @@ class Simulation(StepLoop):
     def _need_rebuild(self) -> bool:
         if self._list_kept():
             return False
-        disp = sk.max_displacement(self.particles.x, self.particles.extra["x_build"],
-                                   self._state.moving)
+        rows = self._state.moving if self._drift is None else self._drift
+        disp = sk.max_displacement(self.particles.x, self.particles.extra["x_build"], rows)
         return self._skin_decision(disp, self.search.grid)
 
     # checks -----------------------------------------------------------------------------
@@ -486,7 +556,15 @@ class Simulation(StepLoop):
                     fluid_mass=self.fluid_mass(), timers=dict(self.timers), total_s=total,
                     particle_steps_per_s=(n * self.step_count / total) if total else 0.0,
                     rebuilds=self.rebuilds, collisions=self.collisions,
-                    solver=dict(self.scheme.stats), memory_bytes=self.particles.nbytes())
+                    solver=dict(self.scheme.stats), memory_bytes=self.particles.nbytes(),
+                    **self._boundary_summary())
+
+    def _boundary_summary(self) -> dict:
+        """``open_boundaries``: each edge's counts and volume balance (none: {})."""
+        if not self.boundaries:
+            return {}
+        vol = self.params.l0 ** self.params.dim
+        return dict(open_boundaries=[b.summary(vol) for b in self.boundaries])
 
     # restart ----------------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -501,6 +579,8 @@ class Simulation(StepLoop):
             counters=dict(collisions=self.collisions, rebuilds=self.rebuilds,
                           skin_bound=self._skin_carry),
             params=self.params.to_dict(), scheme=self.scheme.name,
+            **({"boundaries": {b.name: b.state_dict() for b in self.boundaries}}
+               if self.boundaries else {}),
         )
 
     def load_state_dict(self, state: dict) -> None:
@@ -515,6 +595,8 @@ class Simulation(StepLoop):
         if self._track_build:
             pt.extra.setdefault("x_build", pt.x.copy())
         self._restore_clock(state)
+        for b in self.boundaries:
+            b.load_state_dict(state["boundaries"][b.name])
         self.counts = self._kind_counts()
         self._counted_at = self.rebuilds
         self._state = None

@@ -117,6 +117,9 @@ class Scheme:
         self._work = np.zeros((0, d))  # the Laplacian of u, later the gradient of P
         self.correction_move = 0.0
         self.stats: dict = {}
+        #: (rows, values): pressures imposed by an open boundary for this step's pressure
+        #: phase (its buffer particles' hydrostatic P), None where there is none
+        self.prescribed: tuple[np.ndarray, np.ndarray] | None = None
         #: halo hook of a distributed run, ``exchange(particles, names)``: refreshes the
         #: ghost rows of the named arrays from their owners (None: serial, nothing to do)
         self.exchange = None
@@ -205,6 +208,12 @@ class Scheme:
     def pressure(self, particles, st: StepState, dt: float) -> None:
         """Set ``particles.p`` (and ``particles.n``) at r* (pressure phase)."""
         raise NotImplementedError
+
+    def impose_prescribed(self, p: np.ndarray) -> None:
+        """p[rows] = the values an open boundary prescribes (:attr:`prescribed`)."""
+        if self.prescribed is not None and self.prescribed[0].size:
+            rows, values = self.prescribed
+            p[rows] = values
 
     def pressure_gradient(self, particles, st: StepState, dt: float) -> None:
         """u' = -dt/ρ <grad P>; u = u* + u'; r = r* + dt u' (pressure-gradient phase)."""

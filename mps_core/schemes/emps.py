@@ -34,6 +34,7 @@ class EMPS(Scheme):
         self.number_density(particles, st)
         kernels.eos_pressure(particles.n, self.n0, p.c * p.c * p.rho, st.has_pressure,
                              particles.p)
+        self.impose_prescribed(particles.p)  # open boundaries' buffer: hydrostatic P
         if p.smoothing > 0.0:
             if self._tmp.size != particles.size:
                 self._tmp = np.zeros(particles.size)
@@ -46,3 +47,4 @@ class EMPS(Scheme):
             kernels.smooth_pressure(particles.x, particles.p, start, index, p.re,
                                     p.smoothing, st.has_pressure, self._tmp)
             particles.p[:] = self._tmp
+            self.impose_prescribed(particles.p)

@@ -48,8 +48,12 @@ class SIMPS(Scheme):
 
     def unknowns(self, particles, st) -> np.ndarray:
         """Mask of the PPE unknowns: pressure particles below the surface threshold,
-        n* >= β n0 (the rest are Dirichlet P = 0)."""
-        return st.has_pressure & ~(particles.n < self.params.beta * self.n0)
+        n* >= β n0 (the rest are Dirichlet: P = 0, or the value an open boundary
+        prescribes)."""
+        solve = st.has_pressure & ~(particles.n < self.params.beta * self.n0)
+        if self.prescribed is not None:
+            solve[self.prescribed[0]] = False
+        return solve
 
     def ppe_system(self, particles, st, dt, solve: np.ndarray):
         """The PPE over the particles ``solve`` (n* and the velocities u* set):
@@ -71,7 +75,16 @@ class SIMPS(Scheme):
         if not rows.size:
             return rows, None, None, -source, np.zeros(0)
         a, diag = self.laplacian_ops.poisson_operator(st.ops, rows, unknown, shift)
-        return rows, a, diag, -source, np.maximum(particles.p[rows], 0.0)
+        b = -source
+        if self.prescribed is not None and self.prescribed[0].size:
+            # non-zero Dirichlet values: with P = x + P_d (P_d zero on the unknowns),
+            # A x = b + <lap P_d> on the unknowns' rows
+            known = np.zeros((n, 1))
+            known[self.prescribed[0], 0] = self.prescribed[1]
+            lap = np.zeros((n, 1))
+            self.laplacian_ops.laplacian(st.ops, known, solve, lap)
+            b = b + lap[rows, 0]
+        return rows, a, diag, b, np.maximum(particles.p[rows], 0.0)
 
     def pressure(self, particles, st, dt):
         p = self.params
@@ -97,6 +110,7 @@ class SIMPS(Scheme):
             self.stats.update(iterations=count[0], unknowns=int(rows.size),
                               converged=info == 0)
             self.stats["total_iterations"] += count[0]
+        self.impose_prescribed(pressure)
         if p.clip_negative:  # negative pressures clipped for the gradient
             np.maximum(pressure, 0.0, out=pressure)
         particles.p[:] = pressure
