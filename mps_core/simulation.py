@@ -76,10 +76,14 @@ class StepLoop:
     def _apply_open_boundaries(self) -> None:
         """The open boundaries' life cycle before a rebuild (serial: :class:`Simulation`)."""
 
+    #: seconds spent in the open boundaries' work (inside the phases' own timers)
+    boundary_s = 0.0
+
     def _prescribe_pressure(self, t: float) -> None:
         """Hand the scheme the buffer particles' hydrostatic pressure at t."""
         if not self.boundaries:
             return
+        t0 = _time.perf_counter()
         g = -float(self.params.gravity_at(t)[-1])
         rows, values = [], []
         for b in self.boundaries:
@@ -87,11 +91,16 @@ class StepLoop:
             rows.append(r)
             values.append(v)
         self.scheme.prescribed = (np.concatenate(rows), np.concatenate(values))
+        self.boundary_s += _time.perf_counter() - t0
 
     def _advance_open_boundaries(self, dt: float) -> None:
         """Move the buffer particles with the imposed velocity over the step."""
+        if not self.boundaries:
+            return
+        t0 = _time.perf_counter()
         for b in self.boundaries:
             b.advance(self.particles, self.time, dt)
+        self.boundary_s += _time.perf_counter() - t0
 
     def _global_max(self, value: float) -> float:
         """The largest of ``value`` over the ranks (serial: itself)."""
@@ -422,6 +431,7 @@ class Simulation(StepLoop):
         the counts that the checks compare against."""
         if not self.boundaries:
             return
+        t0 = _time.perf_counter()
         g = -float(self.params.gravity_at(self.time)[-1])
         changed = False
         for b in self.boundaries:
@@ -431,6 +441,7 @@ class Simulation(StepLoop):
             self._walls = None
             self._state = None
             self.counts = self._kind_counts()
+        self.boundary_s += _time.perf_counter() - t0
 
     # neighbour lists ----------------------------------------------------------------------
     def _rebuild(self) -> None:
@@ -564,7 +575,8 @@ class Simulation(StepLoop):
         if not self.boundaries:
             return {}
         vol = self.params.l0 ** self.params.dim
-        return dict(open_boundaries=[b.summary(vol) for b in self.boundaries])
+        return dict(open_boundaries=[b.summary(vol) for b in self.boundaries],
+                    open_boundary_s=self.boundary_s)
 
     # restart ----------------------------------------------------------------------------
     def state_dict(self) -> dict:
