@@ -1,4 +1,9 @@
-"""The one place where the numba options of the MPS kernels are set."""
+"""The one place where the numba options of the MPS kernels are set.
+
+numba's cache is keyed by each kernel's bytecode and the timestamp of the file that defines
+it, not by these options: after changing one, touch the kernel modules (or delete
+``mps_core/__pycache__/*.nbi``), or kernels compiled with the old options stay in use.
+"""
 
 from __future__ import annotations
 
@@ -7,16 +12,20 @@ import numba
 #: parallel particle loops (gather kernels: each particle writes only its own entries)
 PARALLEL = dict(cache=True, parallel=True, fastmath=False, error_model="numpy",
                 boundscheck=False, nogil=True)
-#: the hot pair kernels (number density, MPS gradient and Laplacian, neighbour scan): sums may
-#: be reassociated and multiply-adds contracted so that the pair loops vectorise; no
-#: no-NaN/no-Inf assumption (the instability checks need NaN to survive). Each particle's
-#: sum is computed by one thread, so results do not depend on the thread count; they may
-#: differ from the strict kernels in the last bits (tests compare within 1e-12).
-FAST = dict(cache=True, parallel=True, fastmath={"reassoc", "contract", "nsz"},
-            error_model="numpy", boundscheck=False, nogil=True)
-#: inline helpers of the FAST kernels
-FAST_INLINE = dict(cache=True, fastmath={"reassoc", "contract", "nsz"}, error_model="numpy",
-                   boundscheck=False, nogil=True, inline="always")
+#: the hot pair kernels (number density, MPS gradient and Laplacian, LS-MPS moments, the
+#: neighbour scan): strict IEEE arithmetic, no fastmath. With reassociation and contraction
+#: allowed, LLVM may vectorise a pair sum (or fuse a multiply-add) differently when it
+#: compiles a kernel in the process and when it built the copy numba loads from its cache,
+#: and the runs differed (1.35e-13 m after 1,716 steps of a 2D tank, 2.7 cm after 1.5 s of a
+#: 3D one): without fastmath every compilation computes the same bits, so a restart, a
+#: serial-against-MPI comparison and the first run of a fresh checkout agree to the bit
+#: (tests/mps/test_numba_cache.py). Each particle's sum is computed by one thread, so
+#: results do not depend on the thread count either.
+PAIR = dict(cache=True, parallel=True, fastmath=False, error_model="numpy",
+            boundscheck=False, nogil=True)
+#: inline helpers of the PAIR kernels
+PAIR_INLINE = dict(cache=True, fastmath=False, error_model="numpy", boundscheck=False,
+                   nogil=True, inline="always")
 #: serial kernels and small helpers
 SERIAL = dict(cache=True, fastmath=False, error_model="numpy", boundscheck=False, nogil=True)
 

@@ -52,7 +52,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from mps_core.jit import FAST, PARALLEL, SERIAL
+from mps_core.jit import PAIR, PARALLEL, SERIAL
 from mps_core.neighbours import dist2
 
 #: kernel ids (numba takes the integer)
@@ -254,7 +254,7 @@ def _moment(x, i, start, index, re, rs, kernel, parent, axis, s, p, M):
                 M[a, b] += wp * p[b]
 
 
-@njit(**FAST)
+@njit(**PAIR)
 def _fit_kernel(x, f, start, index, re, rs, kernel, parent, axis, sel, active, rcond, out):
     """out[i, q, t] = sel[t] · a_i(f[:, q]) for the active particles (direct path).
 

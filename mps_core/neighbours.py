@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit, prange
 
-from mps_core.jit import FAST, FAST_INLINE, PARALLEL, SERIAL
+from mps_core.jit import PAIR, PAIR_INLINE, PARALLEL, SERIAL
 
 
 @dataclass
@@ -345,7 +345,7 @@ def _slab_gap(v, lo, side, c):
     return max(low - v, 0.0, v - low - side)
 
 
-@njit(**FAST_INLINE)
+@njit(**PAIR_INLINE)
 def _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2, trim, slabs, fill,
               branchless, scratch, flags, d):
     """Neighbours of bucket-sorted particle i: their number and, with ``fill``, their rows
@@ -419,7 +419,7 @@ def _scan_row(x, i, bucket, counter, shape, off, lo, side, radius2, trim, slabs,
     return m, scratch
 
 
-@njit(**FAST)
+@njit(**PAIR)
 def _scan_direct(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs, rows,
                  branchless, run, start, index, fill, dims):
     """Count (fill=False: ``start[i + 1]``) or write (fill=True: at ``start[i]``) the
@@ -445,7 +445,7 @@ def _scan_direct(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs,
                 start[i + 1] = m
 
 
-@njit(**FAST)
+@njit(**PAIR)
 def _scan_chunk(x, bucket, counter, shape, off, lo, side, radius2, trim, slabs, rows,
                 branchless, run, i0, i1, cap, buf, counts, dims):
     """One pass over the rows i0 .. i1 - 1: the neighbours of row i in

@@ -31,7 +31,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from mps_core.jit import FAST, FAST_INLINE, SERIAL
+from mps_core.jit import PAIR, PAIR_INLINE, SERIAL
 from mps_core.neighbours import dist2
 
 
@@ -59,7 +59,7 @@ def reference_values(l0: float, re: float, dim: int) -> tuple[float, float]:
     return n0, lam_num / n0
 
 
-@njit(**FAST_INLINE)
+@njit(**PAIR_INLINE)
 def clamped_r2(r2: float, re2: float) -> float:
     """r² clamped to [1e-12 re², re²]: at re² the weight is exactly 0 (√(re²) = re in IEEE
     arithmetic), and two particles at one point get a large finite weight, not a division
@@ -67,13 +67,13 @@ def clamped_r2(r2: float, re2: float) -> float:
     return max(min(r2, re2), 1e-12 * re2)
 
 
-@njit(**FAST_INLINE)
+@njit(**PAIR_INLINE)
 def pair_weight(r2: float, re: float, re2: float) -> float:
     """w(r) = re/r - 1 for r < re, else exactly 0, without a branch (r² clamped)."""
     return re / math.sqrt(clamped_r2(r2, re2)) - 1.0
 
 
-@njit(**FAST)
+@njit(**PAIR)
 def _number_density(x, start, index, re, out, rows, masked, d2contact, contact, dims):
     d = len(dims)
     n = x.shape[0]
@@ -115,7 +115,7 @@ def number_density(x, start, index, re, out, rows=None, contact_distance=0.0,
                                DIMS[x.shape[1]]))
 
 
-@njit(**FAST)
+@njit(**PAIR)
 def _neighbour_min_pressure(x, p, start, index, re, active, include, masked, out, dims):
     d = len(dims)
     re2 = re * re
@@ -136,7 +136,7 @@ def _neighbour_min_pressure(x, p, start, index, re, active, include, masked, out
 CORRECTION_DET_MIN = 0.5
 
 
-@njit(**FAST)
+@njit(**PAIR)
 def _pressure_gradient(x, p, start, index, re, n0, active, p_min, use_min, sign, out, include,
                        masked, dims, corrected, correct, viscous, f, f_include, lap_coef,
                        lap_out):
@@ -301,7 +301,7 @@ def pressure_gradient_and_laplacian(x, p, f, start, index, re, n0, lam0, active,
               laplacian=(f, f_include, lam0, lap_out))
 
 
-@njit(**FAST)
+@njit(**PAIR)
 def _laplacian(x, f, start, index, re, n0, lam0, active, out, include, masked, dims, comps):
     d = len(dims)
     c = len(comps)
