@@ -38,6 +38,7 @@ from mps_core import geometry
 from mps_core.params import Params, sound_speed_for_depth
 from mps_core.particles import KIND_NAMES, Particles
 from mps_core.probes import ProbeSet
+from tsunami_io.inputs import first_nonfinite, memory_refusal, yaml_error_line
 
 __all__ = ["CASE_TYPES", "Case", "CaseConfigError", "Event", "OutputPlan", "Tank", "build",
            "load", "make_simulation", "param_key", "schema", "validate"]
@@ -46,6 +47,9 @@ SCHEMA_PATH = Path(__file__).with_name("case.schema.yaml")
 KIND_IDS = {name: k for k, name in KIND_NAMES.items()}
 #: the most output events a run may schedule (a typo in an interval would flood the disk)
 MAX_EVENTS = 100_000
+#: memory of a run per particle (bytes; measured: 600 for the check of a 3D box, the run's
+#: neighbour lists and solver keep more)
+BYTES_PER_PARTICLE = 1500
 
 
 class CaseConfigError(ValueError):
@@ -148,8 +152,10 @@ def load(path: str | Path) -> dict:
     try:
         with open(path, encoding="utf-8") as fh:
             doc = yaml.safe_load(fh)
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise CaseConfigError(str(path), f"not valid YAML: {exc}") from exc
+    except yaml.YAMLError as exc:
+        raise CaseConfigError(str(path), f"not valid YAML: {yaml_error_line(exc)}") from None
+    except (UnicodeDecodeError, OSError) as exc:
+        raise CaseConfigError(str(path), f"cannot read the config: {exc}") from None
     if not isinstance(doc, dict):
         raise CaseConfigError(str(path), "the config must be a mapping")
     doc.setdefault("name", re.sub(r"[^A-Za-z0-9_.-]", "_", path.stem) or "case")
@@ -161,6 +167,9 @@ def validate(config: dict) -> dict:
     The semantic checks that need the geometry run in :func:`build`."""
     if not isinstance(config, dict):
         raise CaseConfigError("config", "the config must be a mapping")
+    bad = first_nonfinite(config)
+    if bad is not None:  # YAML's .nan and .inf are numbers to the schema
+        raise CaseConfigError(*bad)
     _schema_errors(config)
     out = _apply_defaults(config, schema(), schema())
     out.setdefault("name", "case")
@@ -295,6 +304,8 @@ def _length(vec, n: int, key: str, dim: int | None = None, what: str = "") -> np
 
 def _on_lattice(value: float, l0: float) -> bool:
     q = value / l0
+    if not math.isfinite(q):
+        return False
     return abs(q - round(q)) <= 1e-6 * max(1.0, abs(q)) and round(q) >= 1
 
 
@@ -312,6 +323,21 @@ def _check_tank(tank: Tank) -> None:
             box = " x ".join(f"[0, {s:g}]" for s in tank.size)
             raise CaseConfigError(key, f"fluid block {lo.tolist()} .. {hi.tolist()} is not "
                                   f"inside the tank {box}")
+
+
+def _check_count(tank: Tank, re: float) -> None:
+    """Refuse a case whose particles (fluid blocks, walls and dummies) would not fit the
+    machine's memory, before any particle is generated."""
+    cells = [float(s) / tank.l0 for s in tank.size]
+    layers = 2 * (tank.wall_layers + math.ceil(re / tank.l0) + 1)
+    solid = math.prod(c + layers for c in cells) - math.prod(cells)
+    fluid = sum(math.prod(float(h - lo) / tank.l0 + 1.0 for lo, h in zip(blo, bhi,
+                                                                        strict=True))
+                for blo, bhi in tank.blocks)
+    too_big = memory_refusal(solid + fluid, BYTES_PER_PARTICLE, "particles")
+    if too_big is not None:
+        raise CaseConfigError("case.l0", f"{too_big} at l0 = {tank.l0:g} m in a tank of "
+                              f"{_box(tank.size)} m")
 
 
 def _check_fluid(particles: Particles, tank: Tank) -> None:
@@ -528,6 +554,7 @@ def build(config: dict) -> Case:
     tank = ctype.tank(cfg["case"])
     _check_tank(tank)
     params = _params(cfg, tank)
+    _check_count(tank, params.re_max)
     particles = ctype.particles(cfg["case"], tank, params.re_max)
     _check_fluid(particles, tank)
     lo, hi = _domain(particles, tank)

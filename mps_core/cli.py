@@ -14,7 +14,10 @@ fluid blocks) and writes under DIR::
 Exit status: 0 ok; 1 the run went unstable (one line ``mps-stage: unstable: ...`` with the
 step, time, particle gid and position; ``unstable.json`` and ``unstable.xdmf`` hold the
 failed state; no ``run.json``); 2 bad input (config, restart file, output path), refused
-before any work: nothing is written and DIR is not created.
+before any work: nothing is written and DIR is not created; 130 and 143: ended by SIGINT
+and SIGTERM (every file under its final name is complete, no temporary file is left).
+Under ``mpiexec`` an error on any rank ends every rank: the checks before the run are
+agreed collectively, an exception inside the run aborts the communicator.
 
 The time loop stops at every output time ``k x interval`` (:meth:`OutputPlan.schedule`)
 and lands on it exactly; a run restarted from a checkpoint recomputes the same stops and
@@ -352,24 +355,85 @@ def _describe(case: Case, sim) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the exit status (0 ok, 1 run failed, 2 bad input)."""
-    args = _parser().parse_args(argv)
+    """Entry point; returns the exit status (0 ok, 1 run failed, 2 bad input, 130/143
+    ended by SIGINT/SIGTERM).
+
+    Under ``mpiexec`` every rank runs this and rank 0 prints. The checks before the run are
+    agreed by all ranks (each learns that one failed, and all exit 2 with rank 0's one
+    message); an exception or a signal inside the run aborts the job (``MPI_Abort``), so no
+    rank is left waiting in a collective."""
     from mps_core.parallel.comm import launched_comm
+    from tsunami_io.signals import Interrupted, exit_code, handle_signals
+
+    with handle_signals():
+        comm = None
+        try:
+            comm = launched_comm()  # under mpiexec: every rank runs this, rank 0 prints
+            if comm is not None and comm.Get_size() == 1:
+                comm = None
+            return _main(argv, comm)
+        except SystemExit:
+            raise  # argparse: the same on every rank
+        except KeyboardInterrupt as exc:
+            code = exit_code(exc) if isinstance(exc, Interrupted) else 130
+            print(f"mps-stage: {exc or 'interrupted'}", file=sys.stderr, flush=True)
+            if comm is not None:
+                comm.Abort(code)
+            return code
+        except BaseException:
+            if comm is None:
+                raise
+            import traceback
+
+            print(f"mps-stage: rank {comm.Get_rank()} failed, aborting every rank:",
+                  file=sys.stderr)
+            traceback.print_exc()
+            sys.stderr.flush()
+            comm.Abort(1)
+            raise
+
+
+def _main(argv: list[str] | None, comm) -> int:
+    args = _parser().parse_args(argv)
+    from mps_core.case import build, load, make_simulation
+    from mps_core.parallel.comm import agree_error
     from mps_core.runinfo import current_rss_bytes, return_large_frees_to_os
+    from tsunami_io.inputs import InputError, prepare_output_dir, remove_if_empty
 
     return_large_frees_to_os()  # freed particle-size arrays go back to the system
     baseline = current_rss_bytes()
-    comm = launched_comm()  # under mpiexec: every rank runs this, rank 0 prints
     root = comm is None or comm.Get_rank() == 0
-    try:
-        case, sim, restart = prepare(args.config, args.restart, comm)
-        out = Path(args.out) if args.command == "case" else None
-        if out is not None and out.exists() and not out.is_dir():
-            raise CaseConfigError("--out", f"{out} exists and is not a directory")
-    except CaseConfigError as exc:
+    agreement = comm.Dup() if comm is not None else None  # for the agreements alone
+
+    def refused(exc: CaseConfigError) -> str:
         what = "restart error" if isinstance(exc, RestartError) else "config error"
-        if root:
-            print(f"mps-stage: {what}: {exc}", file=sys.stderr)
+        return f"mps-stage: {what}: {exc}"
+
+    def agreed(error: str | None) -> bool:
+        """Whether every rank may go on; prints the (first rank's) error on rank 0."""
+        error = agree_error(agreement, error)
+        if error is not None and root:
+            print(error, file=sys.stderr)
+        return error is None
+
+    error = None
+    try:  # local work, no collective
+        case = build(load(args.config))
+    except CaseConfigError as exc:
+        error = refused(exc)
+    if not agreed(error):
+        return 2
+    created: list[Path] = []
+    out = Path(args.out) if args.command == "case" else None
+    try:  # collective in a distributed run
+        sim = make_simulation(case, comm)
+        restart = load_restart(case, sim, args.restart) if args.restart is not None else None
+        if out is not None and root:
+            created = prepare_output_dir(out, "--out")
+    except (CaseConfigError, InputError) as exc:
+        error = refused(exc) if isinstance(exc, CaseConfigError) else \
+            f"mps-stage: config error: {exc}"
+    if not agreed(error):
         return 2
     if args.command == "check":
         note = f", restart from step {restart['step']}" if restart else ""
@@ -388,6 +452,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"mps-stage: unstable: {exc} (state in {out / 'unstable.json'})",
                   file=sys.stderr)
         return 1
+    except BaseException:
+        remove_if_empty(created)
+        raise
     rate = summary["particle_steps_per_s"] or 0.0
     ranks = f"{summary['ranks']} ranks x " if summary["ranks"] > 1 else ""
     if root:

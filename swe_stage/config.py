@@ -15,13 +15,13 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from tsunami_io.inputs import first_nonfinite, yaml_error_line
+from tsunami_io.inputs import first_nonfinite, memory_refusal, yaml_error_line
 
 SECTION = "stage1"
 #: top-level keys of a pipeline config (workflow/schemas/config.schema.yaml lists the same)
 PIPELINE_KEYS = ("scenario", "stage1", "stage2", "stage3", "compare")
-#: most cells of all grids together (a typo in nx or ny would exhaust the memory)
-MAX_CELLS = 200_000_000
+#: memory of a run per grid cell (bytes; measured: 136 for the check, the run keeps more)
+BYTES_PER_CELL = 250
 #: a scenario name (it names the results directory)
 SCENARIO_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_.-]*"
 
@@ -161,6 +161,8 @@ def layout(section: dict) -> list:
             p = by_name[parent]
             dx = p.dx / ratio
             dy = p.dy / ratio
+        _check_extent(key, float(g["x0"]), float(g["y0"]), dx, dy, int(g["nx"]),
+                      int(g["ny"]), None if parent is None else by_name[parent])
         spec = GridSpec(name=g["name"], x0=float(g["x0"]), y0=float(g["y0"]), dx=dx, dy=dy,
                         nx=int(g["nx"]), ny=int(g["ny"]), spherical=spherical,
                         linear=bool(g.get("linear", False)),
@@ -174,9 +176,9 @@ def layout(section: dict) -> list:
     except GridError as exc:
         raise ConfigError(exc.key, str(exc).split(": ", 1)[1]) from exc
     cells = sum(spec.nx * spec.ny for spec in specs)
-    if cells > MAX_CELLS:
-        raise ConfigError(f"{SECTION}.grids", f"{cells:.3g} cells in all, more than "
-                          f"{MAX_CELLS:.3g} (check nx and ny)")
+    too_big = memory_refusal(cells, BYTES_PER_CELL, "grid cells")
+    if too_big is not None:
+        raise ConfigError(f"{SECTION}.grids", f"{too_big} (check nx and ny)")
     root = specs[0]
     seen: dict[str, int] = {}
     for k, gauge in enumerate(section.get("gauges", [])):
@@ -192,8 +194,29 @@ def layout(section: dict) -> list:
         if Path(name).name != name or name in (".", ".."):
             raise ConfigError(f"{SECTION}.handoff.file", f"{name!r} must be a file name "
                               "without a directory: the handoff is written into --out")
-        handoff_points(section["handoff"], specs)
+        handoff_points(section["handoff"], specs, float(section["duration"]))
+    interval = section.get("output", {}).get("snapshot_interval")
+    if interval is not None:
+        frames = float(section["duration"]) / float(interval) + 2.0
+        too_big = memory_refusal(frames * cells, 8, "snapshot values")
+        if too_big is not None:
+            raise ConfigError(f"{SECTION}.output.snapshot_interval", too_big)
     return specs
+
+
+def _check_extent(key: str, x0: float, y0: float, dx: float, dy: float, nx: int, ny: int,
+                  parent) -> None:
+    """The grid's spacing, far corner and offset in parent cells are finite, non-zero
+    numbers (huge or tiny values overflow where each is finite alone)."""
+    if not (dx > 0.0 and dy > 0.0 and x0 + dx != x0 and y0 + dy != y0):
+        raise ConfigError(f"{key}.dx", f"spacing {dx:g} x {dy:g} is too small for the corner "
+                          f"({x0:g}, {y0:g})")
+    if not (math.isfinite(x0 + nx * dx) and math.isfinite(y0 + ny * dy)):
+        raise ConfigError(f"{key}.nx", f"the grid's far corner ({x0:g} + {nx} x {dx:g}, "
+                          f"{y0:g} + {ny} x {dy:g}) overflows")
+    if parent is not None and not (math.isfinite((x0 - parent.x0) / parent.dx)
+                                   and math.isfinite((y0 - parent.y0) / parent.dy)):
+        raise ConfigError(f"{key}.x0", "the corner is out of range of the parent grid")
 
 
 def build(section: dict, base_dir: Path | None = None):
@@ -250,7 +273,7 @@ def build(section: dict, base_dir: Path | None = None):
                 threads=int(section.get("threads", 0)), section=section)
     if "handoff" in section:
         plan.handoff = dict(section["handoff"])
-        plan.handoff_points = handoff_points(plan.handoff, specs)
+        plan.handoff_points = handoff_points(plan.handoff, specs, plan.duration)
     if section.get("dt") is None:
         sim.fit_to_duration(plan.duration)
     return sim, plan
@@ -329,21 +352,37 @@ def _add_sources(sim, src: dict, base_dir: Path) -> None:
         sources.solitary_initial(sim, **src["solitary"])
 
 
-def handoff_points(cfg: dict, specs) -> tuple:
+def handoff_points(cfg: dict, specs, duration: float | None = None) -> tuple:
     """Points (x, y, s) of the handoff polyline; refuses points outside the grids.
 
     ``spacing`` defaults to the finest grid spacing (in metres on a spherical grid, where
-    the polyline is in lon/lat degrees and s in great-circle metres).
+    the polyline is in lon/lat degrees and s in great-circle metres). With ``duration``,
+    a series (points x output times) that would not fit the memory is refused.
     """
     from swe_stage.grid import EARTH_RADIUS
     from tsunami_io.handoff import polyline_points
 
     spherical = bool(specs[0].spherical)
     verts = np.asarray(cfg["polyline"], float)
+    inside = specs[0].contains(verts[:, 0], verts[:, 1], 0.5)
+    if not inside.all():  # the root is a rectangle: its vertices inside, the polyline is
+        k = int(np.argmin(inside))
+        raise ConfigError(f"{SECTION}.handoff.polyline[{k}]", f"vertex ({verts[k, 0]:g}, "
+                          f"{verts[k, 1]:g}) lies outside the grids")
     finest = min(s.dx for s in specs)
     if spherical:
         finest = finest * math.pi / 180.0 * EARTH_RADIUS
     spacing = float(cfg.get("spacing", finest))
+    length = float(np.hypot(*np.diff(verts, axis=0).T).sum())
+    if spherical:
+        length *= math.pi / 180.0 * EARTH_RADIUS  # an upper bound in metres
+    if duration is not None:
+        samples = (length / spacing + len(verts)) * (duration / float(cfg.get("interval", 1.0))
+                                                     + 2.0)
+        too_big = memory_refusal(samples, 5 * 8, "handoff samples")
+        if too_big is not None:
+            raise ConfigError(f"{SECTION}.handoff.spacing", f"{too_big} (check spacing and "
+                              "interval)")
     try:
         x, y, s = polyline_points(verts, spacing, spherical=spherical)
     except ValueError as exc:

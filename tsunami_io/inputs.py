@@ -1,5 +1,6 @@
 """Input checks every stage makes before any work: numbers in a config are finite, the YAML
-is read with a one-line error, and the output directory can be written.
+is read with a one-line error, the arrays fit the machine's memory, and the output directory
+can be written.
 
 YAML spells NaN and infinity ``.nan`` and ``.inf``; to JSON schema they are numbers, so every
 ``minimum``/``maximum`` lets them through (``nan < 0`` and ``nan > 0`` are both false). The
@@ -17,8 +18,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["InputError", "first_nonfinite", "nonfinite_entries", "prepare_output_dir",
-           "remove_if_empty", "yaml_error_line"]
+__all__ = ["MEMORY_ENV", "InputError", "first_nonfinite", "memory_budget", "memory_refusal",
+           "nonfinite_entries", "prepare_output_dir", "remove_if_empty", "yaml_error_line"]
 
 
 class InputError(ValueError):
@@ -109,3 +110,29 @@ def remove_if_empty(created: list[Path]) -> None:
             d.rmdir()
         except OSError:
             return
+
+
+#: environment variable that caps the memory a run may plan for (GB); default: the
+#: machine's physical memory
+MEMORY_ENV = "TSUNAMI_MAX_MEMORY_GB"
+
+
+def memory_budget() -> float:
+    """Bytes a run may plan to use: ``$TSUNAMI_MAX_MEMORY_GB`` or the physical memory."""
+    value = os.environ.get(MEMORY_ENV)
+    if value:
+        return float(value) * 1e9
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return math.inf
+
+
+def memory_refusal(count: float, bytes_each: float, what: str) -> str | None:
+    """Why ``count`` items of ``bytes_each`` bytes do not fit :func:`memory_budget`, or None:
+    a typo in a grid size or a spacing is refused before the arrays are allocated."""
+    need, budget = count * bytes_each, memory_budget()
+    if need <= budget:
+        return None
+    return (f"about {count:.3g} {what} need about {need / 1e9:.3g} GB, more than the "
+            f"{budget / 1e9:.3g} GB of this machine (${MEMORY_ENV} sets the limit)")

@@ -131,3 +131,39 @@ def allreduce_max(values, comm=None) -> np.ndarray:
 def any_rank(flag: bool, comm=None) -> bool:
     """True on every rank when ``flag`` is true on any rank (collective)."""
     return bool(allreduce(np.array([1 if flag else 0], dtype=np.int64), "max", comm)[0])
+
+
+#: seconds a rank that failed waits for the others to reach an agreement before it aborts
+AGREE_TIMEOUT_S = 10.0
+
+
+def agree_error(comm, error: str | None, timeout: float = AGREE_TIMEOUT_S,
+                code: int = 2) -> str | None:
+    """The first error (by rank) of those the ranks bring, on every rank alike, or None
+    when no rank brings one (collective). ``comm`` should be a communicator kept for these
+    agreements (``COMM_WORLD.Dup()``), so that a rank that failed while the others are
+    inside a collective of the run cannot mismatch theirs.
+
+    A rank with an error waits at most ``timeout`` seconds for the others to arrive (they
+    may be stuck in a collective that the failed rank left); then it prints its error and
+    aborts the job with exit status ``code``: an error never hangs the ranks."""
+    import sys
+    import time
+
+    if comm is None or comm.Get_size() == 1:
+        return error
+    flag = np.array([0 if error is None else 1], dtype=np.int64)
+    anyone = np.zeros(1, dtype=np.int64)
+    req = comm.Iallreduce(flag, anyone, op=_op(comm, "max"))
+    if error is None:
+        req.Wait()
+    else:
+        deadline = time.monotonic() + timeout
+        while not req.Test():
+            if time.monotonic() > deadline:
+                print(error, file=sys.stderr, flush=True)
+                comm.Abort(code)
+            time.sleep(0.01)
+    if not anyone[0]:
+        return None
+    return next(e for e in comm.allgather(error) if e is not None)
