@@ -30,6 +30,7 @@ from collections.abc import Callable
 import numpy as np
 
 from mps_core import jit
+from mps_core.boundaries.buffer import carry_out
 from mps_core.collision import collide, mark_neighbourhoods
 from mps_core.neighbours import (
     NeighbourList,
@@ -93,14 +94,15 @@ class StepLoop:
         self.scheme.prescribed = (np.concatenate(rows), np.concatenate(values))
         self.boundary_s += _time.perf_counter() - t0
 
-    def _advance_open_boundaries(self, dt: float) -> None:
-        """Move the buffer particles with the imposed velocity over the step."""
+    def _advance_open_boundaries(self, dt: float) -> float:
+        """Move the buffer particles with the imposed velocity over the step; returns the
+        largest distance one moved (0: no open boundary)."""
         if not self.boundaries:
-            return
+            return 0.0
         t0 = _time.perf_counter()
-        for b in self.boundaries:
-            b.advance(self.particles, self.time, dt)
+        move = max(b.advance(self.particles, self.time, dt) for b in self.boundaries)
         self.boundary_s += _time.perf_counter() - t0
+        return move
 
     def _global_max(self, value: float) -> float:
         """The largest of ``value`` over the ranks (serial: itself)."""
@@ -320,14 +322,15 @@ class StepLoop:
 
         nested = self._nested_s()
         self.scheme.pressure_gradient(pt, st, dt)
-        self._carry_skin_bound(self.scheme.correction_move)
+        # the buffer particles move too (before the refresh below: the ghosts get it)
+        strip_move = self._advance_open_boundaries(dt)
+        self._carry_skin_bound(max(self.scheme.correction_move, strip_move))
         t8 = clock()
         timers["pressure_gradient"] += t8 - t7 - (self._nested_s() - nested)
         if self.scheme.predictor_reads_neighbours(pt):
             self._refresh(pt, ("x", "v"))  # u^{k+1}, r^{k+1}: the next viscosity pass reads them
         else:  # the next predictor reads no neighbour: refreshed only if a rebuild comes first
             self._ghosts_stale = True
-        self._advance_open_boundaries(dt)
         t9 = clock()
 
         self.time += dt
@@ -418,7 +421,8 @@ class Simulation(StepLoop):
         self.boundaries = tuple(boundaries)
         if not self.boundaries:
             return
-        base = int(self.particles.gid.max()) + 1 if self.particles.size else 0
+        local = float(self.particles.gid.max()) if self.particles.size else -1.0
+        base = int(self._global_max(local)) + 1  # over the ranks of a distributed run
         total = sum(b.n_cells for b in self.boundaries)
         offset = 0
         for b in self.boundaries:
@@ -429,14 +433,15 @@ class Simulation(StepLoop):
         """Each open boundary's life cycle (conversions, creations, deletions) at the
         present time; a changed particle set drops the carried dummy-wall rows and sets
         the counts that the checks compare against."""
-        if not self.boundaries:
-            return
+        if not self.boundaries or self.step_count == 0:
+            return  # the initial state's strips are full: the first step takes them as
+            # they are (the distributed driver distributes the particles at that rebuild)
         t0 = _time.perf_counter()
         g = -float(self.params.gravity_at(self.time)[-1])
-        changed = False
-        for b in self.boundaries:
-            changed |= b.update(self.particles, self.step_count, self.time, g,
-                                self.params.rho)
+        plans = [b.plan(self.particles, self.step_count, self.time) for b in self.boundaries]
+        creates = [np.ones(plan.new_x.shape[0], dtype=bool) for plan in plans]
+        changed = carry_out(self.particles, self.boundaries, plans, creates, self.time, g,
+                            self.params.rho)
         if changed:
             self._walls = None
             self._state = None

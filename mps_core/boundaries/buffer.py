@@ -33,12 +33,68 @@ mass balance of ``docs/verification_mps.md``).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from mps_core.boundaries.forcing import EdgeForcing, EdgeState
 from mps_core.lifecycle import append_particles, lattice_gids, remove_particles
 from mps_core.particles import BUFFER, FLUID, Particles
+
+
+@dataclass
+class LifePlan:
+    """One strip's life cycle at one rebuild, over the local rows: masks of the fluid
+    particles that become buffer particles, of the buffer particles that become fluid and
+    of those deleted; the new particles' positions, gids and the row of the crosser each
+    was made for (-1: a filled cell)."""
+
+    to_buffer: np.ndarray
+    to_fluid: np.ndarray
+    gone: np.ndarray
+    new_x: np.ndarray
+    new_gid: np.ndarray
+    new_parent_row: np.ndarray
+
+    @property
+    def changes(self) -> bool:
+        return bool(self.to_buffer.any() or self.to_fluid.any() or self.gone.any()
+                    or self.new_x.shape[0])
+
+
+def carry_out(particles: Particles, strips, plans, creates, t: float, g: float,
+              rho: float, rows: np.ndarray | None = None) -> bool:
+    """Carry out the strips' life-cycle ``plans`` (one :class:`LifePlan` each, over the
+    same local rows) on ``rows`` of those rows (None: all; a distributed run passes its
+    owned rows, its ghosts dropped first, so that ``particles`` holds exactly them, in
+    their order): the conversions, then every deletion at once, then the new particles
+    where ``creates``. Each strip counts its share; returns whether anything changed."""
+    sel = (lambda m: m) if rows is None else (lambda m: m[rows])
+    gone = np.zeros(particles.size, dtype=bool)
+    changed = False
+    for strip, plan in zip(strips, plans, strict=True):
+        to_buffer, to_fluid, strip_gone = (sel(plan.to_buffer), sel(plan.to_fluid),
+                                           sel(plan.gone))
+        n_out, n_in = int(np.count_nonzero(to_buffer)), int(np.count_nonzero(to_fluid))
+        particles.kind[to_buffer] = BUFFER
+        particles.kind[to_fluid] = FLUID
+        strip.fluid_out += n_out
+        strip.fluid_in += n_in
+        strip.deleted += int(np.count_nonzero(strip_gone))
+        gone |= strip_gone
+        changed |= bool(n_out or n_in)
+    changed |= remove_particles(particles, gone) > 0
+    for strip, plan, create in zip(strips, plans, creates, strict=True):
+        new_x, new_gid = plan.new_x[create], plan.new_gid[create]
+        if new_x.shape[0]:
+            first = particles.size
+            append_particles(particles, new_x, np.zeros_like(new_x), BUFFER, new_gid)
+            strip._impose(particles, np.arange(first, particles.size),
+                          strip.forcing.sample(t), g=g, rho=rho)
+            strip.created += new_x.shape[0]
+            changed = True
+    return changed
+
 
 #: smallest distance (in l0) between a new buffer particle and the strip's others
 MIN_GAP = 0.8
@@ -125,6 +181,7 @@ class OpenBoundary:
         self.cell_offset = 0
         self.n_cells_total = 0
         self._rows_idx = np.zeros(0, np.int64)  # this strip's buffer rows in the arrays
+        self._moved_idx = self._rows_idx  # those this rank moves (its own)
         self.plan_levels(forcing.time_range())
 
     # geometry ----------------------------------------------------------------------------
@@ -212,11 +269,14 @@ class OpenBoundary:
         self.n_cells_total = int(n_cells_total)
 
     # every step ----------------------------------------------------------------------------
-    def after_rebuild(self, particles: Particles) -> None:
-        """Find this strip's buffer rows in the (re-sorted) arrays."""
+    def after_rebuild(self, particles: Particles, owned: np.ndarray | None = None) -> None:
+        """Find this strip's buffer rows in the (re-sorted) arrays: all of them (their
+        pressure: a distributed run's ghosts too) and the ``owned`` ones (their motion;
+        None: every row)."""
         buf = particles.kind == BUFFER
-        self._rows_idx = (np.flatnonzero(buf & self._zone(particles.x)) if buf.any()
-                          else np.zeros(0, np.int64))
+        mask = buf & self._zone(particles.x) if buf.any() else buf
+        self._rows_idx = np.flatnonzero(mask)
+        self._moved_idx = self._rows_idx if owned is None else np.flatnonzero(mask & owned)
 
     def _impose(self, particles: Particles, rows: np.ndarray, st: EdgeState,
                 g: float = 0.0, rho: float = 0.0, set_pressure: bool = True) -> None:
@@ -253,84 +313,66 @@ class OpenBoundary:
         width = self.l0 if self.dim == 3 else 1.0
         return float(np.sum(np.maximum(st.eta - st.bed, 0.0) * st.un) * width)
 
-    def advance(self, particles: Particles, t: float, dt: float) -> None:
+    def advance(self, particles: Particles, t: float, dt: float) -> float:
         """Move the strip's particles by dt u_n (u_n at t + dt/2) and give them the
         velocity at t + dt; add the step's flux through the edge (trapezoid) to
-        :attr:`flux_volume`."""
+        :attr:`flux_volume`. Returns the largest distance moved."""
         st0 = self.forcing.sample(t)
         st1 = self.forcing.sample(t + dt)
         self.flux_volume += 0.5 * dt * (self._edge_flux(st0) + self._edge_flux(st1))
-        rows = self._rows_idx
+        rows = self._moved_idx
         if rows.size == 0:
-            return
+            return 0.0
         j = self.row_of(particles.x[rows])
-        particles.x[rows, 0] += self.side * dt * 0.5 * (st0.un[j] + st1.un[j])
+        step = dt * 0.5 * (st0.un[j] + st1.un[j])
+        particles.x[rows, 0] += self.side * step
         self._impose(particles, rows, st1, set_pressure=False)
+        return float(np.max(np.abs(step)))
 
     # life cycle (before a rebuild) -------------------------------------------------------
-    def update(self, particles: Particles, step: int, t: float, g: float, rho: float) -> bool:
-        """Apply the life cycle (the module docstring) at time t; returns whether the
-        particle set changed (kinds, count)."""
+    def plan(self, particles: Particles, step: int, t: float) -> LifePlan:
+        """The life cycle at time t over every local row (in a distributed run, the owned
+        and the ghost rows, so that each rank sees what a serial run sees within its
+        halo): the conversions, the deletions and the particles to create, each new one
+        with the row of the crosser it was made for (-1: a filled cell)."""
         st = self.forcing.sample(t)
         x = particles.x
         xi = self.xi(x)
-        kind = particles.kind
-        changed = False
+        kind = particles.kind.copy()
         # fluid that entered the strip leaves the domain: it becomes a buffer particle
-        out = (kind == FLUID) & (xi < 0.0)
-        n_out = int(np.count_nonzero(out))
-        if n_out:
-            kind[out] = BUFFER
-            self.fluid_out += n_out
-            changed = True
+        to_buffer = (kind == FLUID) & (xi < 0.0)
+        kind[to_buffer] = BUFFER
         mine = (kind == BUFFER) & self._zone(x, xi)
         # buffer particles that crossed the edge become fluid; new ones D behind them
-        cross = mine & (xi >= 0.0)
-        n_in = int(np.count_nonzero(cross))
-        spawn_x = np.zeros((0, self.dim))
-        spawn_parent = np.zeros(0, np.int64)
-        if n_in:
-            kind[cross] = FLUID
-            self.fluid_in += n_in
-            spawn_x = x[cross].copy()
-            spawn_x[:, 0] -= self.side * self.depth
-            spawn_parent = particles.gid[cross].copy()
-            mine &= ~cross
-            changed = True
+        to_fluid = mine & (xi >= 0.0)
+        kind[to_fluid] = FLUID
+        mine &= ~to_fluid
+        crossers = np.flatnonzero(to_fluid)
+        spawn_x = x[crossers].copy()
+        spawn_x[:, 0] -= self.side * self.depth
+        js = self.row_of(spawn_x)
+        ok = (spawn_x[:, -1] < st.eta[js]) & (spawn_x[:, -1] > st.bed[js])
+        crossers, spawn_x = crossers[ok], spawn_x[ok]
         # deletions: beyond the outer side, above the surface
-        j_all = self.row_of(x)
-        gone = mine & ((xi < -self.depth) | (x[:, -1] >= st.eta[j_all]))
-        # new ones: behind the crossers (below the surface), then the empty cells
-        if spawn_x.shape[0]:
-            js = self.row_of(spawn_x)
-            ok = (spawn_x[:, -1] < st.eta[js]) & (spawn_x[:, -1] > st.bed[js])
-            spawn_x, spawn_parent = spawn_x[ok], spawn_parent[ok]
+        gone = mine & ((xi < -self.depth) | (x[:, -1] >= st.eta[self.row_of(x)]))
         keep = mine & ~gone
         # what a new particle must keep clear of: the strip's particles and the fluid
         # next to the edge
         near = x[(keep | ((kind == FLUID) & (xi < self.depth)))]
         if spawn_x.shape[0]:
             ok = _spaced(spawn_x, near, MIN_GAP * self.l0)
-            spawn_x, spawn_parent = spawn_x[ok], spawn_parent[ok]
+            crossers, spawn_x = crossers[ok], spawn_x[ok]
         fill_x, fill_parent = self._fill(x[keep], particles.gid[keep], spawn_x, st, near)
         new_x = np.concatenate([spawn_x, fill_x])
-        new_parent = np.concatenate([spawn_parent, fill_parent])
-        n_gone = remove_particles(particles, gone)
-        if n_gone:
-            self.deleted += n_gone
-            changed = True
+        parents = np.concatenate([particles.gid[crossers], fill_parent])
+        new_gid = np.zeros(0, np.int64)
         if new_x.shape[0]:
-            j = self.row_of(new_x)
-            q = self._layer_of(self.xi(new_x))
-            m = self.level_of(new_x[:, -1])
-            cells = self.cell_offset + self._cells(j, q, m)
-            gids = lattice_gids(self.gid_base, step, self.n_cells_total, cells, new_parent)
-            first = particles.size
-            append_particles(particles, new_x, np.zeros_like(new_x), BUFFER, gids)
-            self._impose(particles, np.arange(first, particles.size), st, g=g, rho=rho)
-            self.created += new_x.shape[0]
-            changed = True
-        return changed
+            cells = self.cell_offset + self._cells(self.row_of(new_x),
+                                                   self._layer_of(self.xi(new_x)),
+                                                   self.level_of(new_x[:, -1]))
+            new_gid = lattice_gids(self.gid_base, step, self.n_cells_total, cells, parents)
+        return LifePlan(to_buffer, to_fluid, gone, new_x, new_gid,
+                        np.concatenate([crossers, np.full(fill_x.shape[0], -1, np.int64)]))
 
     def _zone(self, x: np.ndarray, xi: np.ndarray | None = None) -> np.ndarray:
         """Points that belong to this strip: outside the edge, or less than D inside it

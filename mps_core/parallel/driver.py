@@ -51,6 +51,7 @@ from collections.abc import Callable
 import numpy as np
 
 from mps_core import jit
+from mps_core.boundaries.buffer import carry_out
 from mps_core.collision import mark_readers
 from mps_core.neighbours import (
     BucketGrid,
@@ -63,13 +64,13 @@ from mps_core.neighbours import (
 )
 from mps_core.parallel.comm import allreduce, allreduce_max, allreduce_sum, any_rank, get_comm
 from mps_core.parallel.domain import Decomposition
-from mps_core.parallel.migrate import migrate
+from mps_core.parallel.migrate import buckets_of, migrate
 from mps_core.parallel.ownermap import DenseOwner
 from mps_core.parallel.ppe import DistributedSIMPS
-from mps_core.particles import DUMMY, FIELDS, FLUID, KIND_NAMES, WALL, Particles
+from mps_core.particles import BUFFER, DUMMY, FIELDS, FLUID, KIND_NAMES, WALL, Particles
 from mps_core.schemes import SIMPS, Scheme, StepState, get_scheme
 from mps_core.schemes import kernels as sk
-from mps_core.simulation import PHASES, InstabilityError, StepLoop
+from mps_core.simulation import PHASES, InstabilityError, Simulation, StepLoop
 from mps_core.skin import RelativeCheck
 from mps_core.timestep import check_fixed_dt
 
@@ -300,7 +301,8 @@ class ParallelSimulation(StepLoop):
     def __init__(self, particles: Particles, params, scheme: str | Scheme | None = None,
                  comm=None, *, method: str = "rcb", threshold: float = 0.05,
                  cost: str | Callable[[Particles], np.ndarray] | None = "pairs",
-                 replicated: bool = True, halo_layers: int = HALO_LAYERS) -> None:
+                 replicated: bool = True, halo_layers: int = HALO_LAYERS,
+                 boundaries=()) -> None:
         if particles.dim != params.dim:
             raise ValueError(f"particles are {particles.dim}D, params.dim is {params.dim}")
         self.comm = get_comm(comm)
@@ -354,6 +356,8 @@ class ParallelSimulation(StepLoop):
         self._state: StepState | None = None
         self._owned_idx = np.arange(self.particles.size)
         self.counts = self._kind_counts()
+        self._drift: np.ndarray | None = None  # fluid and owned buffer: the rebuild test
+        self._attach_boundaries(boundaries)
         self._check(phase="initial state")
 
     # setup ------------------------------------------------------------------------------
@@ -512,6 +516,64 @@ class ParallelSimulation(StepLoop):
         mark_readers(st.start, st.index, moved, mask)
         self.scheme.number_density(particles, st, rows=mask)
 
+    # open boundaries ---------------------------------------------------------------------
+    def _attach_boundaries(self, boundaries) -> None:
+        """As :meth:`Simulation._attach_boundaries`, the gid base over every rank."""
+        Simulation._attach_boundaries(self, boundaries)
+
+    def _owns(self, x: np.ndarray) -> np.ndarray:
+        """Whether this rank owns the buckets of the points ``x``."""
+        if x.shape[0] == 0 or self.dec.owner is None:
+            return np.ones(x.shape[0], dtype=bool)
+        return self.dec.owner.is_mine(buckets_of(x, self.grid), self.rank)
+
+    def _apply_open_boundaries(self) -> None:
+        """Collective: every strip plans its life cycle over the local rows, owned and
+        ghost (each rank sees what a serial run sees within its halo), then each rank
+        drops its ghosts and carries out its share: the conversions and deletions of its
+        owned rows, the particles created for its owned crossers and in the empty cells
+        of the places it owns. The next rebuild decomposes afresh (no ghosts) and sends
+        every new particle to the owner of its bucket."""
+        if not self.boundaries or self.step_count == 0:
+            return
+        t0 = _time.perf_counter()
+        pt = self.particles
+        g = -float(self.params.gravity_at(self.time)[-1])
+        owned = self.dec.owned if self.dec.halo.has_ghosts else np.ones(pt.size, bool)
+        plans = [b.plan(pt, self.step_count, self.time) for b in self.boundaries]
+        creates = []
+        for plan in plans:
+            parent = plan.new_parent_row
+            made_here = np.where(parent >= 0, owned[np.maximum(parent, 0)],
+                                 self._owns(plan.new_x))
+            creates.append(made_here)
+        mine = any(bool(np.any(plan.to_buffer & owned) or np.any(plan.to_fluid & owned)
+                        or np.any(plan.gone & owned) or np.any(c))
+                   for plan, c in zip(plans, creates, strict=True))
+        if any_rank(mine, self.comm):
+            rows = np.flatnonzero(owned)
+            if self.dec.halo.has_ghosts:
+                self.dec.drop_ghosts(pt)
+            carry_out(pt, self.boundaries, plans, creates, self.time, g, self.params.rho,
+                      rows=rows)
+            self._owned_idx = np.arange(pt.size)
+            self._state = None
+            self.counts = self._kind_counts()
+        self.boundary_s += _time.perf_counter() - t0
+
+    def _boundary_totals(self) -> list[dict]:
+        """Collective: each strip's counters summed over the ranks (the flux is the same
+        on every rank)."""
+        out = []
+        for b in self.boundaries:
+            local = np.array([b.fluid_in, b.fluid_out, b.created, b.deleted], dtype=np.int64)
+            total = allreduce_sum(local, self.comm)
+            state = b.state_dict()
+            state.update(fluid_in=int(total[0]), fluid_out=int(total[1]),
+                         created=int(total[2]), deleted=int(total[3]))
+            out.append(state)
+        return out
+
     # neighbour lists ----------------------------------------------------------------------
     def _rebuild(self, at_build: bool = False) -> None:
         """Collective: a decomposition (migration, balancing, halo) when one is due
@@ -622,6 +684,10 @@ class ParallelSimulation(StepLoop):
         st.dummy = st.dummy & (owned | copy_local)
         st.dummy_copy_local = copy_local
         self._state = st
+        if self.boundaries:
+            for b in self.boundaries:
+                b.after_rebuild(pt, owned)
+            self._drift = st.moving | ((pt.kind == BUFFER) & owned)
         if not at_build:
             self.rebuilds += 1
 
@@ -730,8 +796,9 @@ class ParallelSimulation(StepLoop):
         kept = self._list_kept()  # no skin, or the carried bound keeps the list
         disp = 0.0
         if not forced and not kept:
+            rows = self._state.moving if self._drift is None else self._drift
             disp = sk.max_displacement(self.particles.x, self.particles.extra["x_build"],
-                                       self._state.moving)
+                                       rows)
         disp, hits = allreduce_max(np.array([disp, float(hits)]), self.comm)
         if forced or kept:
             return forced, float(hits)
@@ -909,13 +976,29 @@ class ParallelSimulation(StepLoop):
                     particle_steps_per_s=(n * self.step_count / total) if total else 0.0,
                     rebuilds=self.rebuilds, collisions=self.collisions,
                     solver=dict(self.scheme.stats), memory_bytes=memory,
-                    parallel=self.parallel_stats())
+                    parallel=self.parallel_stats(), **self._boundary_summary())
+
+    def _boundary_summary(self) -> dict:
+        """``open_boundaries`` with every rank's counts (collective; none: {})."""
+        if not self.boundaries:
+            return {}
+        vol = self.params.l0 ** self.params.dim
+        totals = self._boundary_totals()
+        out = []
+        for b, total in zip(self.boundaries, totals, strict=True):
+            mine = b.state_dict()
+            b.load_state_dict(total)
+            out.append(b.summary(vol))
+            b.load_state_dict(mine)
+        spent = float(allreduce_max(np.array([self.boundary_s]), self.comm)[0])
+        return dict(open_boundaries=out, open_boundary_s=spent)
 
     # restart ----------------------------------------------------------------------------
     def state_dict(self) -> dict | None:
         """The state of :meth:`Simulation.state_dict` (every particle, sorted by gid) on
         rank 0, None on the other ranks (collective). Either driver continues from it on
         any number of ranks."""
+        totals = self._boundary_totals() if self.boundaries else []
         full = self.gather()
         if full is None:
             return None
@@ -930,6 +1013,9 @@ class ParallelSimulation(StepLoop):
             params=self.params.to_dict(), scheme=self.scheme.name,
             parallel=dict(ranks=self.size, method=self.method,
                           rebalances=int(self.dec.rebalances)),
+            **({"boundaries": {b.name: t for b, t in zip(self.boundaries, totals,
+                                                           strict=True)}}
+               if self.boundaries else {}),
         )
 
     def load_state_dict(self, state: dict) -> None:
@@ -956,6 +1042,10 @@ class ParallelSimulation(StepLoop):
         self.dec = self._new_decomposition()
         self._distributed = False
         self._restore_clock(state)
+        for b in self.boundaries:  # the counts on rank 0 (summed over the ranks later)
+            b.load_state_dict(state["boundaries"][b.name])
+            if self.rank:
+                b.fluid_in = b.fluid_out = b.created = b.deleted = 0
         self._collisions_local = 0
         self.counts = self._kind_counts()
         self._state = None

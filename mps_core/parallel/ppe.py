@@ -65,6 +65,8 @@ class DistributedSIMPS(SIMPS):
         self.number_density(particles, st)
         self.refresh(particles, ("n",))  # which ghosts are unknowns
         solve = (particles.kind != DUMMY) & ~(particles.n < p.beta * self.n0)
+        if self.prescribed is not None:  # an open boundary's buffer: Dirichlet values
+            solve[self.prescribed[0]] = False
         rows, a, diag, b, x0 = self.ppe_system(particles, st, dt, solve)
         owned = st.has_pressure[rows]  # the driver restricts has_pressure to owned rows
         pressure = np.zeros(particles.size)
@@ -77,6 +79,7 @@ class DistributedSIMPS(SIMPS):
                               f"{n_global} unknowns)", RuntimeWarning, stacklevel=2)
             self.stats.update(iterations=iterations, unknowns=n_global, converged=converged)
             self.stats["total_iterations"] += iterations
+        self.impose_prescribed(pressure)
         if p.clip_negative:
             np.maximum(pressure, 0.0, out=pressure)
         particles.p[:] = pressure

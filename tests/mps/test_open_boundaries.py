@@ -182,3 +182,54 @@ def test_restart_in_the_middle_of_inflow_is_bit_for_bit(tmp_path):
         np.testing.assert_array_equal(getattr(a.particles, name)[ia],
                                       getattr(b.particles, name)[ib], err_msg=name)
     assert a.summary()["open_boundaries"] == b.summary()["open_boundaries"]
+
+
+# MPI -------------------------------------------------------------------------------------
+def _mpi_open_channel(tmp_path, steps: int, dim: int, scheme: str) -> dict:
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1",
+               PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
+    script = Path(__file__).resolve().parent / "mpi_scripts" / "open_channel.py"
+    proc = subprocess.run([str(mpiexec), "-n", "2", sys.executable, str(script),
+                           str(tmp_path), "--steps", str(steps), "--dim", str(dim),
+                           "--scheme", scheme], cwd=root, env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][0]
+    return json.loads(line[len("RESULT "):])
+
+
+@pytest.mark.parametrize(("dim", "scheme", "steps"), [(2, "emps", 1500), (3, "emps", 300),
+                                                      (2, "simps", 200)])
+def test_serial_and_two_ranks_give_the_same_particles_with_inflow_and_outflow(
+        tmp_path, dim, scheme, steps):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent / "mpi_scripts"))
+    from open_channel import case
+
+    result = _mpi_open_channel(tmp_path, steps, dim, scheme)
+    particles, strips, params = case(dim, scheme)
+    sim = Simulation(particles, params, boundaries=strips)
+    for _ in range(steps):
+        sim.step()
+    assert sim.summary()["open_boundaries"] == result["open_boundaries"]
+    assert result["open_boundaries"][0]["fluid_in"] > 0  # particles were made on the way
+    ref = np.load(tmp_path / "open_2ranks.npz")
+    order = np.argsort(sim.particles.gid, kind="stable")
+    for name in ("gid", "kind", "x", "v", "p"):
+        mine = getattr(sim.particles, name)[order]
+        if scheme == "emps" or name in ("gid", "kind"):  # E-MPS: bit for bit
+            np.testing.assert_array_equal(mine, ref[name], err_msg=name)
+        else:  # SI-MPS: the distributed CG sums in another order (round-off)
+            scale = max(float(np.max(np.abs(mine))), 1e-12)
+            np.testing.assert_allclose(mine, ref[name], rtol=0, atol=1e-9 * scale,
+                                       err_msg=name)
