@@ -2,7 +2,9 @@
 20 steps): the same snapshots, probes and checkpoints as the serial command, written once
 (by rank 0), run.json with the ranks and the decomposition; ``--restart`` moves between 1
 and 2 ranks both ways. Both list neighbours in the serial 'direct' order (by bucket, x slab
-and gid), so the outputs agree to round-off (to the bit once the numba cache is warm)."""
+and gid), so the outputs agree to the bit; the 2-rank run compiles its kernels on a fresh
+numba cache while the serial one loads them, so the equality does not depend on how the
+kernels were compiled."""
 
 from __future__ import annotations
 
@@ -40,10 +42,13 @@ CONFIG = {
 }
 
 
-def mpi_stage(nprocs: int, *args) -> subprocess.CompletedProcess:
+def mpi_stage(nprocs: int, *args, numba_cache: Path | None = None
+              ) -> subprocess.CompletedProcess:
     assert MPIEXEC.exists() and MPS_STAGE.exists(), f"no mpiexec/mps-stage in {BIN}"
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1",
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    if numba_cache is not None:
+        env["NUMBA_CACHE_DIR"] = str(numba_cache)
     return subprocess.run([str(MPIEXEC), "-n", str(nprocs), str(MPS_STAGE), *map(str, args)],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=180)
 
@@ -56,8 +61,10 @@ def runs(tmp_path_factory) -> dict[str, Path]:
     cfg.write_text(yaml.safe_dump(CONFIG))
     dirs = {k: base / k for k in ("serial", "two", "two_from_serial", "serial_from_two")}
     assert main(["case", str(cfg), "--out", str(dirs["serial"])]) == 0
-    proc = mpi_stage(2, "case", cfg, "--out", dirs["two"])
+    fresh = base / "fresh_numba_cache"
+    proc = mpi_stage(2, "case", cfg, "--out", dirs["two"], numba_cache=fresh)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert any(fresh.rglob("*.nbi")), "the 2-rank run did not compile into its own cache"
     dirs["stdout"] = proc.stdout
     first = "checkpoints/checkpoint_00000010.h5"
     proc = mpi_stage(2, "case", cfg, "--out", dirs["two_from_serial"], "--restart",
@@ -69,12 +76,17 @@ def runs(tmp_path_factory) -> dict[str, Path]:
 
 
 def _close(a: np.ndarray, b: np.ndarray) -> bool:
-    """Equal for integer fields; floats to round-off (1e-9 of the largest value): to the
-    bit once the numba cache is warm, a few ulps apart on a run that compiles the kernels
-    (NaN entries, e.g. a dry gauge, must match)."""
+    """Equal to the bit (NaN entries, e.g. a dry gauge, must match)."""
     a, b = np.asarray(a), np.asarray(b)
     if not np.issubdtype(a.dtype, np.floating):
         return np.array_equal(a, b)
+    return np.array_equal(a, b, equal_nan=True)
+
+
+def _round_off(a: np.ndarray, b: np.ndarray) -> bool:
+    """Equal to round-off (1e-9 of the largest value; NaN entries must match): the probes
+    sum over the particles in memory order serially and in gid order after the gather."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
     if a.shape != b.shape or not np.array_equal(np.isnan(a), np.isnan(b)):
         return False
     ok = ~np.isnan(a)
@@ -110,8 +122,8 @@ def test_two_rank_command_writes_the_serial_snapshots_and_probes(runs):
     assert_same_snapshots(runs["serial"], runs["two"], [0, 10, 20])
     with xr.open_dataset(runs["serial"] / "probes.nc") as s, \
             xr.open_dataset(runs["two"] / "probes.nc") as p:
-        assert _close(s["pressure"].values, p["pressure"].values)
-        assert _close(s["eta"].values, p["eta"].values)
+        assert _round_off(s["pressure"].values, p["pressure"].values)
+        assert _round_off(s["eta"].values, p["eta"].values)
 
 
 def test_two_rank_run_json_counts_every_particle_once_and_reports_the_ranks(runs):
@@ -126,7 +138,7 @@ def test_two_rank_run_json_counts_every_particle_once_and_reports_the_ranks(runs
         "checkpoints/checkpoint_00000010.h5", "checkpoints/checkpoint_00000020.h5"]
 
 
-def test_restart_moves_between_one_and_two_ranks_and_continues_to_round_off(runs):
+def test_restart_moves_between_one_and_two_ranks_and_continues_to_the_bit(runs):
     assert_same_snapshots(runs["serial"], runs["two_from_serial"], [10, 20])
     assert_same_snapshots(runs["serial"], runs["serial_from_two"], [10, 20])
     restarted = json.loads((runs["two_from_serial"] / "run.json").read_text())
