@@ -6,7 +6,8 @@
 # stops `snakemake` (also `snakemake -n`) before any job runs, with one message naming the
 # key. Two layers:
 #   1. the top level (`scenario`, `stage1`, and the reserved `stage2`, `stage3`, `compare`)
-#      against workflow/schemas/config.schema.yaml with snakemake.utils.validate;
+#      against workflow/schemas/config.schema.yaml with snakemake.utils.validate, and every
+#      number of every section finite (YAML's .nan and .inf pass a JSON schema's bounds);
 #   2. the `stage1` section against the schema shipped with swe_stage, plus the layout
 #      checks that need no bathymetry or source: nest tree and alignment, gauges and the
 #      handoff polyline inside the grids. Checks that need the bathymetry (files, CFL on the
@@ -24,6 +25,7 @@ from snakemake.utils import validate
 
 from swe_stage.config import ConfigError
 from swe_stage.config import layout as stage1_layout
+from tsunami_io.inputs import first_nonfinite
 
 
 # ------------------------------------------------------------------------------ config file
@@ -59,6 +61,9 @@ def _config_file() -> str:
 
 CONFIGFILE = _config_file()
 validate(config, schema="../schemas/config.schema.yaml")
+_NONFINITE = first_nonfinite(config)  # every section, the reserved ones included
+if _NONFINITE is not None:
+    raise WorkflowError(f"invalid config {CONFIGFILE}: {': '.join(_NONFINITE)}")
 SCENARIO = config["scenario"]
 STAGE1 = config["stage1"]
 
