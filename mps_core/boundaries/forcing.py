@@ -69,10 +69,11 @@ class HandoffForcing:
     """The state along ``frame``'s edge from a :class:`tsunami_io.handoff.Handoff`:
     (u, v) rotated into (u_s, u_n), the rows located on the handoff polyline (each within
     ``tol`` m of it, else :class:`~tsunami_io.handoff.HandoffError`). ``bed`` is the file's
-    unless ``bed`` is given (the run's terrain at the edge)."""
+    unless ``bed`` is given (the run's terrain at the edge: one value, or one per row)."""
 
     def __init__(self, handoff, frame: EdgeFrame, *, tol: float = 1.0,
-                 bed: float | None = None, consumer: str = "mps_core runup") -> None:
+                 bed: float | np.ndarray | None = None,
+                 consumer: str = "mps_core runup") -> None:
         self.handoff = handoff
         self.frame = frame
         self.tol = float(tol)
@@ -96,7 +97,7 @@ class HandoffForcing:
         i, _ = h._time_index(t)
         rate = (h.eta[i + 1] - h.eta[i]) / (h.time[i + 1] - h.time[i])
         deta = np.interp(self._s, h.s, rate)
-        bed = f["bed"] if self.bed_override is None else np.full(self._s.size,
-                                                                 self.bed_override)
+        bed = f["bed"] if self.bed_override is None else np.broadcast_to(
+            np.asarray(self.bed_override, float), self._s.shape).copy()
         return EdgeState(np.asarray(f["eta"], float), np.asarray(un, float),
                          np.asarray(us, float), deta, np.asarray(bed, float))
