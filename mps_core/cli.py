@@ -2,6 +2,11 @@
 
     mps-stage case CONFIG --out DIR [--restart CHECKPOINT] [--no-progress]
     mps-stage check CONFIG [--restart CHECKPOINT]
+    mps-stage runup SCENARIO --inflow HANDOFF --out DIR [--restart CHECKPOINT] [--check]
+
+``runup`` is stage 2 (:mod:`mps_core.runup`, the ``stage2`` section of a scenario config,
+``docs/runup.md``): products.nc, gauges.nc, the stage-3 handoff, snapshots, checkpoints and
+run.json under DIR.
 
 ``case`` runs a standalone case (``mps_core.case``: dam break, hydrostatic tank, box of
 fluid blocks) and writes under DIR::
@@ -59,6 +64,17 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--restart", metavar="CHECKPOINT",
                      help="continue from this checkpoint (same case config)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ru = sub.add_parser("runup", help="stage 2: the run-up fed by the stage-1 handoff "
+                        "(the stage2 section of a scenario config, docs/runup.md)")
+    ru.add_argument("config", help="scenario config (YAML) with a stage2 section")
+    ru.add_argument("--inflow", required=True, metavar="HANDOFF",
+                    help="the stage-1 handoff file (handoff_stage2.nc)")
+    ru.add_argument("--out", help="output directory (required unless --check)")
+    ru.add_argument("--restart", metavar="CHECKPOINT",
+                    help="continue from this checkpoint (same stage2 section)")
+    ru.add_argument("--check", action="store_true",
+                    help="validate the config, the handoff and the restart file, and exit")
+    ru.add_argument("--no-progress", action="store_true", help="no progress bar")
     chk = sub.add_parser("check", help="validate the config (and a restart file) and exit")
     chk.add_argument("config")
     chk.add_argument("--restart", metavar="CHECKPOINT")
@@ -416,6 +432,8 @@ def _main(argv: list[str] | None, comm) -> int:
             print(error, file=sys.stderr)
         return error is None
 
+    if args.command == "runup":
+        return _runup(args, comm, root, agreed)
     error = None
     try:  # local work, no collective
         case = build(load(args.config))
@@ -463,6 +481,67 @@ def _main(argv: list[str] | None, comm) -> int:
               f"particles ({summary['particles']['fluid']} fluid), "
               f"{summary['wall_time_s']:.2f} s wall, {rate / 1e6:.2f} M particle-steps/s "
               f"({ranks}{summary['threads']} threads) -> {out}")
+    return 0
+
+
+def _runup(args, comm, root: bool, agreed) -> int:
+    """``mps-stage runup``: build (every check before any work, agreed over the ranks),
+    then run and write under ``--out`` (:func:`mps_core.runup.run_runup`)."""
+    from mps_core.runup import build, load_restart, load_scenario, make_simulation, run_runup
+    from mps_core.simulation import InstabilityError
+    from tsunami_io.inputs import InputError, prepare_output_dir, remove_if_empty
+
+    error = None
+    if args.out is None and not args.check:
+        error = "mps-stage: config error: --out: required (or --check)"
+    runup = None
+    if error is None:
+        try:  # local work, no collective
+            section, stage1, base, name = load_scenario(args.config)
+            runup = build(section, stage1, base, args.inflow, name=name)
+        except CaseConfigError as exc:
+            error = f"mps-stage: config error: {exc}"
+    if not agreed(error):
+        return 2
+    created: list[Path] = []
+    out = None if args.out is None else Path(args.out)
+    restart = None
+    try:  # collective in a distributed run
+        sim = make_simulation(runup, comm)
+        if args.restart is not None:
+            restart = load_restart(runup, sim, args.restart)
+        if out is not None and not args.check and root:
+            created = prepare_output_dir(out, "--out")
+    except (CaseConfigError, InputError) as exc:
+        what = "restart error" if args.restart and str(args.restart) in str(exc) else \
+            "config error"
+        error = f"mps-stage: {what}: {exc}"
+    if not agreed(error):
+        return 2
+    counts = runup.info["counts"]
+    if args.check:
+        if root:
+            print(f"mps-stage: config OK: {runup.name} run-up {runup.params.dim}D, "
+                  f"{runup.particles.size} particles ({counts['fluid']} fluid), l0 = "
+                  f"{runup.params.l0:g} m, t = {runup.start_time:g}..{runup.end_time:g} s "
+                  f"of {args.inflow}, inland {runup.info['edge_inland']}")
+        return 0
+    try:
+        summary = run_runup(runup, sim, out, restart=restart,
+                            progress=False if args.no_progress else None)
+    except InstabilityError as exc:
+        if root:
+            print(f"mps-stage: unstable: {exc}", file=sys.stderr)
+        return 1
+    except BaseException:
+        remove_if_empty(created)
+        raise
+    if root:
+        balance = summary["mass_balance"]["relative_difference"]
+        note = "" if balance is None else f", mass balance {100 * balance:+.2f} %"
+        print(f"mps-stage: {runup.name} run-up: {summary['steps']} steps to t = "
+              f"{runup.end_time:.4g} s, {summary['particles']['total']} particles"
+              f"{note}, {summary['wall_time_s']:.2f} s wall -> {out}")
     return 0
 
 
