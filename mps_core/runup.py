@@ -251,9 +251,12 @@ def build(cfg: dict, stage1: dict, base_dir: Path, handoff_path: str | Path,
     else:
         s_range = None
         rows = np.array([s_slice])
-    if rows.min() < s0 - edge["tolerance"] or rows.max() > s1 + edge["tolerance"]:
-        raise CaseConfigError("stage2.edge", f"the domain's edge s = {rows.min():g}.."
-                              f"{rows.max():g} m is not covered by the handoff polyline "
+    lo_s = rows.min() - (0.5 * l0 if dim == 3 else 0.0)  # the strip's extent along s
+    hi_s = rows.max() + (0.5 * l0 if dim == 3 else 0.0)
+    slack = 1e-9 * max(1.0, s1 - s0)
+    if lo_s < s0 - slack or hi_s > s1 + slack:
+        raise CaseConfigError("stage2.edge", f"the domain's edge s = {lo_s:g}.."
+                              f"{hi_s:g} m is not covered by the handoff polyline "
                               f"(s = {s0:g}..{s1:g} m in {handoff_path})")
     # the run window on the handoff's clock
     t0, t1 = handoff.t_range

@@ -178,3 +178,11 @@ def test_bad_stage2_keys_are_refused_naming_them():
     with pytest.raises(CaseConfigError) as err:
         validate({"l0": 0.05, "length": 1.0, "lenght": 2.0})
     assert err.value.key == "stage2" and "lenght" in str(err.value)
+
+
+def test_a_handoff_that_does_not_cover_the_domains_edge_is_refused(tmp_path):
+    # the handoff's polyline runs y = -1..1 (s = 0..2 m); a 3D domain reaching s = 2.5 m
+    msg = _refused(tmp_path, "stage2.edge",
+                   _section(dim=3, length=0.5, edge={"inland": "right", "s_range": [0.0, 2.5]},
+                            gauges=[], handoff=None))
+    assert "not covered by the handoff polyline" in msg

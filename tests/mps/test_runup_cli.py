@@ -136,3 +136,32 @@ def test_runup_on_two_ranks_writes_the_serial_products(tmp_path, capsys):
             xr.open_dataset(tmp_path / "p" / "products.nc") as b:
         np.testing.assert_array_equal(a["eta_max"].values, b["eta_max"].values)
         np.testing.assert_allclose(a["speed_max"].values, b["speed_max"].values, atol=1e-12)
+
+
+def test_every_stage2_key_has_a_row_in_docs_runup():
+    import re
+
+    from mps_core.runup import schema
+
+    def keys(node, prefix=""):
+        for name, sub in node.get("properties", {}).items():
+            path = f"{prefix}{name}"
+            yield path
+            if isinstance(sub, dict):
+                if "properties" in sub:
+                    yield from keys(sub, f"{path}.")
+                items = sub.get("items")
+                if isinstance(items, dict) and "properties" in items:
+                    yield from keys(items, f"{path}[].")
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "runup.md").read_text()
+    table = doc.split("## The `stage2` keys", 1)[1].split("\n## ", 1)[0]
+    documented = set()
+    for row in re.findall(r"^\| (.+?) \|", table, re.M)[1:]:
+        cells = re.findall(r"`([^`]+)`", row)
+        documented.update(cells)
+    leaves = set(keys(schema()))
+    # a mapping key is documented through its children
+    missing = {k for k in leaves if k not in documented
+               and not any(d.startswith(k + ".") or d.startswith(k + "[]") for d in documented)}
+    assert missing == set(), sorted(missing)
