@@ -153,6 +153,11 @@ sys.exit(mps_core.cli.main(argv))
 """
 
 
+#: a 2-rank run that fails must end within this (it takes seconds on a quiet machine; a hang
+#: would run into the subprocess timeout): margin for a loaded, shared 2-core VM
+HANG_S = 60.0
+
+
 def _mpi(tmp_path: Path, *args: str, fault: str = "none") -> tuple[subprocess.CompletedProcess,
                                                                      float]:
     assert MPIEXEC.exists(), f"no mpiexec next to {sys.executable}"
@@ -173,7 +178,7 @@ def test_two_ranks_refuse_a_bad_output_directory_with_one_message(tmp_path, wher
     assert proc.returncode == 2, proc.stderr
     errors = [ln for ln in proc.stderr.splitlines() if ln.startswith("mps-stage:")]
     assert len(errors) == 1 and "config error: --out:" in errors[0], proc.stderr
-    assert took < 30.0
+    assert took < HANG_S
 
 
 def test_a_refusal_on_one_rank_only_ends_both_with_exit_2_and_one_message(tmp_path):
@@ -183,7 +188,7 @@ def test_a_refusal_on_one_rank_only_ends_both_with_exit_2_and_one_message(tmp_pa
     assert proc.returncode == 2, proc.stderr
     errors = [ln for ln in proc.stderr.splitlines() if ln.startswith("mps-stage:")]
     assert errors == ["mps-stage: config error: case.a: refused on rank 1 only"], proc.stderr
-    assert not out.exists() and took < 30.0
+    assert not out.exists() and took < HANG_S
 
 
 def test_a_refusal_on_one_rank_inside_a_collective_phase_never_hangs(tmp_path):
@@ -191,7 +196,7 @@ def test_a_refusal_on_one_rank_inside_a_collective_phase_never_hangs(tmp_path):
                       str(tmp_path / "out"), fault="collective")
     assert proc.returncode == 2, proc.stderr
     assert "mps.scheme: refused on rank 1 only" in proc.stderr
-    assert took < 30.0
+    assert took < HANG_S
 
 
 def test_an_exception_inside_the_run_on_one_rank_ends_every_rank(tmp_path):
@@ -199,7 +204,7 @@ def test_an_exception_inside_the_run_on_one_rank_ends_every_rank(tmp_path):
                       str(tmp_path / "out"), "--no-progress", fault="run")
     assert proc.returncode == 1, proc.stderr
     assert "rank 1 failed inside the run" in proc.stderr
-    assert took < 30.0
+    assert took < HANG_S
 
 
 # -- signals ----------------------------------------------------------------------------
