@@ -177,6 +177,38 @@ def _z_top(frame: EdgeFrame, elevation, length: float, s_range, s_slice: float,
     return math.floor(top / l0) * l0 + l0  # a lattice plane
 
 
+#: bytes per particle of a run, at its peak (the arrays, the list, the work arrays)
+BYTES_PER_PARTICLE = 600
+
+
+def _check_sizes(cfg: dict, frame: EdgeFrame, elevation, s_range, s_slice: float,
+                 eta_max: float, bed_min: float, layers: int, re: float) -> None:
+    """Refuse, before anything is allocated, a run whose particles, raster or handoff
+    points would not fit the memory (a typo in l0, length, a cell or a spacing)."""
+    from tsunami_io.inputs import memory_refusal
+
+    l0, length = float(cfg["l0"]), float(cfg["length"])
+    breadth = (s_range[1] - s_range[0]) if s_range is not None else l0
+    # the columns times the height from the lowest bed to the highest level, plus the solid
+    height = max(eta_max - bed_min, l0) + 2 * re
+    count = ((length + 2 * layers * l0) / l0 + 4) * (breadth / l0 + 4) * (height / l0 + 4)
+    too_big = memory_refusal(count, BYTES_PER_PARTICLE, "particles")
+    if too_big:
+        raise CaseConfigError("stage2.l0", too_big)
+    cell = cfg["products"]["cell"] or 2 * l0
+    span = math.hypot(length, breadth) + 2 * cell
+    too_big = memory_refusal((span / cell) ** 2, 6 * 8, "raster cells")
+    if too_big:
+        raise CaseConfigError("stage2.products.cell", too_big)
+    if cfg["handoff"] is not None:
+        verts = np.asarray(cfg["handoff"]["polyline"], float)
+        run = float(np.sum(np.hypot(*np.diff(verts, axis=0).T))) if verts.ndim == 2 else 0.0
+        spacing = cfg["handoff"]["spacing"] or 2 * l0
+        too_big = memory_refusal(run / spacing + 2, 1024, "stage-3 handoff points")
+        if too_big:
+            raise CaseConfigError("stage2.handoff.spacing", too_big)
+
+
 def _first_arrival(handoff, s_rows: np.ndarray, threshold: float) -> float | None:
     """First time at which η at the rows departs from its first value by ``threshold``."""
     eta = np.stack([np.interp(s_rows, handoff.s, e) for e in handoff.eta])
@@ -218,7 +250,7 @@ def build(cfg: dict, stage1: dict, base_dir: Path, handoff_path: str | Path,
             raise
         except BathymetryError as exc:
             raise _err(terrain_key, exc) from None
-        except (TypeError, KeyError) as exc:  # a generator's parameters
+        except (TypeError, KeyError, ValueError, OverflowError) as exc:  # its parameters
             raise CaseConfigError(terrain_key, f"bad terrain parameters: {exc}") from None
 
     edge = cfg["edge"]
@@ -292,6 +324,8 @@ def build(cfg: dict, stage1: dict, base_dir: Path, handoff_path: str | Path,
     except ValueError as exc:
         raise _err("stage2", exc) from None
     layers = math.ceil(params.list_radius / l0 - 1e-9)
+    _check_sizes(cfg, frame, elevation, s_range, s_slice, float(np.max(handoff.eta)),
+                 float(np.min(bed_rows)), layers, params.re_max)
     out_cfg = cfg["outflow"]
     far = out_cfg["kind"] == "level"
     try:
