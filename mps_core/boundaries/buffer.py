@@ -216,12 +216,6 @@ class OpenBoundary:
         q = np.floor(-xi / self.l0).astype(np.int64)
         return np.clip(q, 0, self.layers - 1)
 
-    def in_strip(self, x: np.ndarray) -> np.ndarray:
-        """Points inside the strip (-D <= ξ < 0); buffer particles beyond it are its
-        own too until they are deleted."""
-        xi = self.xi(x)
-        return xi < 0.0
-
     # set-up ------------------------------------------------------------------------------
     def plan_levels(self, t_range: tuple[float, float], samples: int = 64) -> None:
         """The strip's levels: from the lowest bed to the highest η over ``t_range`` (or
@@ -430,11 +424,6 @@ class OpenBoundary:
         return out[keep], parent[keep]
 
     # bookkeeping ---------------------------------------------------------------------------
-    def wants_update(self) -> bool:
-        """Whether the strip needs its life cycle before the next step without a rebuild
-        (never: the driver counts its particles' drift in the rebuild test)."""
-        return False
-
     def summary(self, l0_volume: float) -> dict:
         """Counts and the volume balance through this edge (m³, or m² per metre in 2D)."""
         particle_volume = (self.fluid_in - self.fluid_out) * l0_volume
