@@ -5,9 +5,9 @@ x = 7, 8, 9 m of both.
 
     python validation/runup_swe_channel.py --l0 0.025 --out validation/results
 
-Writes runup_swe_channel.json (per gauge: the peaks, their times, the largest and the mean
-|η_MPS − η_SWE| over the wave height) and runup_swe_channel.png (the series). The target
-(issue of stage 2) is |Δη| within 10 % of the wave height.
+Writes runup_swe_channel_<l0>_<scheme>.json (per gauge: the peaks, their times, the
+largest and the mean |η_MPS − η_SWE| over the wave height) and a .png of the series. The
+target (issue of stage 2) is |Δη| within 10 % of the wave height.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ D, H = 0.5, 0.1
 GAUGES = (7.0, 8.0, 9.0)
 
 
-def scenario(l0: float) -> dict:
+def scenario(l0: float, scheme: str = "emps", sound_speed: float | None = None) -> dict:
     stage1 = {"duration": 8.0, "cfl": 0.5, "manning": 0.0, "coordinates": "cartesian",
               "bathymetry": {"kind": "flat", "depth": D},
               "grids": [{"name": "G", "x0": 0.0, "y0": 0.0, "dx": 0.1, "nx": 100, "ny": 6}],
@@ -40,14 +40,17 @@ def scenario(l0: float) -> dict:
                           "interval": 0.02},
               "output": {"gauge_interval": 0.02, "progress": False}}
     stage2 = {"l0": l0, "length": 4.0, "dim": 2, "edge": {"inland": "right"},
-              "end_time": 7.5, "gauge_interval": 0.02, "threads": 1,
-              "output": {"progress": False}}
+              "end_time": 7.5, "gauge_interval": 0.02, "threads": 1, "scheme": scheme,
+              "sound_speed": sound_speed, "output": {"progress": False}}
     return {"scenario": "swe_channel", "stage1": stage1, "stage2": stage2}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--l0", type=float, default=0.025)
+    ap.add_argument("--scheme", choices=("emps", "simps"), default="emps")
+    ap.add_argument("--sound-speed", type=float, default=None,
+                    help="E-MPS sound speed (default: the stage's, 10 sqrt(g d_max))")
     ap.add_argument("--out", type=Path, default=Path("validation/results"))
     args = ap.parse_args(argv)
     import xarray as xr
@@ -57,10 +60,11 @@ def main(argv=None) -> int:
     from swe_stage.config import load as load1
     from swe_stage.runner import execute
 
-    work = args.out / f"runup_swe_channel_{args.l0:g}"
+    tag = f"{args.l0:g}_{args.scheme}" + (f"_c{args.sound_speed:g}" if args.sound_speed else "")
+    work = args.out / f"runup_swe_channel_{tag}"
     work.mkdir(parents=True, exist_ok=True)
     cfg = work / "scenario.yaml"
-    cfg.write_text(yaml.safe_dump(scenario(args.l0)))
+    cfg.write_text(yaml.safe_dump(scenario(args.l0, args.scheme, args.sound_speed)))
     section, base = load1(cfg)
     sim1, plan = build1(section, base)
     execute(sim1, plan, work / "stage1", scenario="swe_channel", progress=False)
@@ -73,7 +77,8 @@ def main(argv=None) -> int:
     g1 = xr.open_dataset(work / "stage1" / "gauges.nc")
     g2 = xr.open_dataset(work / "stage2" / "gauges.nc")
     t2 = g2["time"].values
-    result = {"l0": args.l0, "particles": int(runup.particles.size), "steps": summary["steps"],
+    result = {"l0": args.l0, "scheme": args.scheme, "sound_speed": runup.params.c,
+              "particles": int(runup.particles.size), "steps": summary["steps"],
               "wall_s": wall, "mass_balance": summary["mass_balance"]["relative_difference"],
               "gauges": {}}
     import matplotlib
@@ -99,8 +104,8 @@ def main(argv=None) -> int:
     axes[0].legend()
     axes[-1].set_xlabel("t (s)")
     fig.tight_layout()
-    fig.savefig(args.out / "runup_swe_channel.png", dpi=120)
-    (args.out / "runup_swe_channel.json").write_text(json.dumps(result, indent=2) + "\n")
+    fig.savefig(args.out / f"runup_swe_channel_{tag}.png", dpi=120)
+    (args.out / f"runup_swe_channel_{tag}.json").write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result["gauges"], indent=1))
     return 0
 
