@@ -52,7 +52,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from mps_core.jit import PAIR, PARALLEL, SERIAL
+from mps_core.jit import PAIR, PAIR_INLINE, PARALLEL, SERIAL
 from mps_core.neighbours import dist2
 
 #: kernel ids (numba takes the integer)
@@ -254,6 +254,31 @@ def _moment(x, i, start, index, re, rs, kernel, parent, axis, s, p, M):
                 M[a, b] += wp * p[b]
 
 
+@njit(**PAIR_INLINE)
+def _dot_rows(A, a, B, b, k):
+    """Σ_{m<k} A[a, m] B[b, m] in a fixed order: eight interleaved partial sums, added
+    pairwise, then the tail. Strict arithmetic gives the same bits on every compilation,
+    and the eight independent chains vectorise without reassociation (the plain sum does
+    not: 2x slower for the LS-MPS fit)."""
+    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
+    m = 0
+    while m + 8 <= k:
+        s0 += A[a, m] * B[b, m]
+        s1 += A[a, m + 1] * B[b, m + 1]
+        s2 += A[a, m + 2] * B[b, m + 2]
+        s3 += A[a, m + 3] * B[b, m + 3]
+        s4 += A[a, m + 4] * B[b, m + 4]
+        s5 += A[a, m + 5] * B[b, m + 5]
+        s6 += A[a, m + 6] * B[b, m + 6]
+        s7 += A[a, m + 7] * B[b, m + 7]
+        m += 8
+    acc = ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
+    while m < k:
+        acc += A[a, m] * B[b, m]
+        m += 1
+    return acc
+
+
 @njit(**PAIR)
 def _fit_kernel(x, f, start, index, re, rs, kernel, parent, axis, sel, active, rcond, out):
     """out[i, q, t] = sel[t] · a_i(f[:, q]) for the active particles (direct path).
@@ -327,15 +352,9 @@ def _fit_kernel(x, f, start, index, re, rs, kernel, parent, axis, sel, active, r
                     WP[a, m] = W[m] * PT[a, m]
             for a in range(nb):
                 for b in range(a, nb):
-                    acc = 0.0
-                    for m in range(k):
-                        acc += WP[a, m] * PT[b, m]
-                    M[a, b] = acc
+                    M[a, b] = _dot_rows(WP, a, PT, b, k)
                 for q in range(nc):
-                    acc = 0.0
-                    for m in range(k):
-                        acc += PT[a, m] * WF[q, m]
-                    rhs[q, a] = acc
+                    rhs[q, a] = _dot_rows(PT, a, WF, q, k)
             if _cholesky(M, L, nb, rcond):
                 for q in range(nc):
                     _chol_solve(L, nb, rhs[q])
