@@ -75,7 +75,54 @@ class StepLoop:
     boundaries: tuple = ()
 
     def _apply_open_boundaries(self) -> None:
-        """The open boundaries' life cycle before a rebuild (serial: :class:`Simulation`)."""
+        """The open boundaries' life cycle (conversions, creations, deletions) before a
+        rebuild, from the first step on (the initial state's strips are full; the
+        distributed driver distributes the particles at the first rebuild). Every strip
+        plans it over the local rows (a distributed rank: owned and ghost, so that it sees
+        what a serial run sees within its halo); the rank carries out its share: the
+        conversions and deletions of its owned rows, the particles made for its own
+        crossers and in the empty cells of the places it owns (:meth:`_owns`). Collective
+        in a distributed run."""
+        if not self.boundaries or self.step_count == 0:
+            return
+        t0 = _time.perf_counter()
+        pt = self.particles
+        g = -float(self.params.gravity_at(self.time)[-1])
+        owned = self._owned_rows()
+        plans = [b.plan(pt, self.step_count, self.time) for b in self.boundaries]
+        creates = []
+        for plan in plans:
+            parent = plan.new_parent_row
+            by_parent = np.ones(parent.size, dtype=bool) if owned is None else \
+                owned[np.maximum(parent, 0)]
+            creates.append(np.where(parent >= 0, by_parent, self._owns(plan.new_x)))
+        sel = slice(None) if owned is None else owned
+        mine = any(bool(plan.to_buffer[sel].any() or plan.to_fluid[sel].any()
+                        or plan.gone[sel].any() or c.any())
+                   for plan, c in zip(plans, creates, strict=True))
+        if self._global_max(float(mine)) > 0.0:
+            rows = None if owned is None else np.flatnonzero(owned)
+            self._before_topology_change()
+            carry_out(pt, self.boundaries, plans, creates, self.time, g, self.params.rho,
+                      rows=rows)
+            self._after_topology_change()
+        self.boundary_s += _time.perf_counter() - t0
+
+    def _owned_rows(self) -> np.ndarray | None:
+        """Mask of the rows this rank owns (serial: None, all of them)."""
+        return None
+
+    def _owns(self, x: np.ndarray) -> np.ndarray:
+        """Whether this rank owns the places ``x`` (serial: all)."""
+        return np.ones(x.shape[0], dtype=bool)
+
+    def _before_topology_change(self) -> None:
+        """Before particles are converted, created or deleted (distributed: drop ghosts)."""
+
+    def _after_topology_change(self) -> None:
+        """After: the step's lists and the counts the checks compare against go."""
+        self._state = None
+        self.counts = self._kind_counts()
 
     #: seconds spent in the open boundaries' work (inside the phases' own timers)
     boundary_s = 0.0
@@ -429,24 +476,10 @@ class Simulation(StepLoop):
             b.attach(base, offset, total)
             offset += b.n_cells
 
-    def _apply_open_boundaries(self) -> None:
-        """Each open boundary's life cycle (conversions, creations, deletions) at the
-        present time; a changed particle set drops the carried dummy-wall rows and sets
-        the counts that the checks compare against."""
-        if not self.boundaries or self.step_count == 0:
-            return  # the initial state's strips are full: the first step takes them as
-            # they are (the distributed driver distributes the particles at that rebuild)
-        t0 = _time.perf_counter()
-        g = -float(self.params.gravity_at(self.time)[-1])
-        plans = [b.plan(self.particles, self.step_count, self.time) for b in self.boundaries]
-        creates = [np.ones(plan.new_x.shape[0], dtype=bool) for plan in plans]
-        changed = carry_out(self.particles, self.boundaries, plans, creates, self.time, g,
-                            self.params.rho)
-        if changed:
-            self._walls = None
-            self._state = None
-            self.counts = self._kind_counts()
-        self.boundary_s += _time.perf_counter() - t0
+    def _after_topology_change(self) -> None:
+        """The carried dummy-wall rows go with the lists and the counts."""
+        self._walls = None
+        super()._after_topology_change()
 
     # neighbour lists ----------------------------------------------------------------------
     def _rebuild(self) -> None:

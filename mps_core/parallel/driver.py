@@ -51,7 +51,6 @@ from collections.abc import Callable
 import numpy as np
 
 from mps_core import jit
-from mps_core.boundaries.buffer import carry_out
 from mps_core.collision import mark_readers
 from mps_core.neighbours import (
     BucketGrid,
@@ -527,39 +526,18 @@ class ParallelSimulation(StepLoop):
             return np.ones(x.shape[0], dtype=bool)
         return self.dec.owner.is_mine(buckets_of(x, self.grid), self.rank)
 
-    def _apply_open_boundaries(self) -> None:
-        """Collective: every strip plans its life cycle over the local rows, owned and
-        ghost (each rank sees what a serial run sees within its halo), then each rank
-        drops its ghosts and carries out its share: the conversions and deletions of its
-        owned rows, the particles created for its owned crossers and in the empty cells
-        of the places it owns. The next rebuild decomposes afresh (no ghosts) and sends
+    def _owned_rows(self) -> np.ndarray | None:
+        return self.dec.owned if self.dec.halo.has_ghosts else None
+
+    def _before_topology_change(self) -> None:
+        """Drop the ghosts: the next rebuild decomposes afresh (no ghosts) and sends
         every new particle to the owner of its bucket."""
-        if not self.boundaries or self.step_count == 0:
-            return
-        t0 = _time.perf_counter()
-        pt = self.particles
-        g = -float(self.params.gravity_at(self.time)[-1])
-        owned = self.dec.owned if self.dec.halo.has_ghosts else np.ones(pt.size, bool)
-        plans = [b.plan(pt, self.step_count, self.time) for b in self.boundaries]
-        creates = []
-        for plan in plans:
-            parent = plan.new_parent_row
-            made_here = np.where(parent >= 0, owned[np.maximum(parent, 0)],
-                                 self._owns(plan.new_x))
-            creates.append(made_here)
-        mine = any(bool(np.any(plan.to_buffer & owned) or np.any(plan.to_fluid & owned)
-                        or np.any(plan.gone & owned) or np.any(c))
-                   for plan, c in zip(plans, creates, strict=True))
-        if any_rank(mine, self.comm):
-            rows = np.flatnonzero(owned)
-            if self.dec.halo.has_ghosts:
-                self.dec.drop_ghosts(pt)
-            carry_out(pt, self.boundaries, plans, creates, self.time, g, self.params.rho,
-                      rows=rows)
-            self._owned_idx = np.arange(pt.size)
-            self._state = None
-            self.counts = self._kind_counts()
-        self.boundary_s += _time.perf_counter() - t0
+        if self.dec.halo.has_ghosts:
+            self.dec.drop_ghosts(self.particles)
+
+    def _after_topology_change(self) -> None:
+        self._owned_idx = np.arange(self.particles.size)
+        super()._after_topology_change()
 
     def _boundary_totals(self) -> list[dict]:
         """Collective: each strip's counters summed over the ranks (the flux is the same
