@@ -108,6 +108,22 @@ class StepLoop:
             self._after_topology_change()
         self.boundary_s += _time.perf_counter() - t0
 
+    def _boundary_states(self) -> list[dict]:
+        """Each strip's :meth:`~mps_core.boundaries.OpenBoundary.state_dict`, its counts
+        those of the whole run (a distributed run sums the ranks' shares)."""
+        return [b.state_dict() for b in self.boundaries]
+
+    def _boundary_summary(self) -> dict:
+        """``open_boundaries``: each edge's counts and volume balance, and
+        ``open_boundary_s`` (the largest over the ranks); none: {} (collective)."""
+        if not self.boundaries:
+            return {}
+        vol = self.params.l0 ** self.params.dim
+        states = self._boundary_states()
+        return dict(open_boundaries=[b.summary(vol, st) for b, st in
+                                     zip(self.boundaries, states, strict=True)],
+                    open_boundary_s=self._global_max(self.boundary_s))
+
     def _owned_rows(self) -> np.ndarray | None:
         """Mask of the rows this rank owns (serial: None, all of them)."""
         return None
@@ -607,14 +623,6 @@ class Simulation(StepLoop):
                     rebuilds=self.rebuilds, collisions=self.collisions,
                     solver=dict(self.scheme.stats), memory_bytes=self.particles.nbytes(),
                     **self._boundary_summary())
-
-    def _boundary_summary(self) -> dict:
-        """``open_boundaries``: each edge's counts and volume balance (none: {})."""
-        if not self.boundaries:
-            return {}
-        vol = self.params.l0 ** self.params.dim
-        return dict(open_boundaries=[b.summary(vol) for b in self.boundaries],
-                    open_boundary_s=self.boundary_s)
 
     # restart ----------------------------------------------------------------------------
     def state_dict(self) -> dict:

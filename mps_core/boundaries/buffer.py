@@ -424,16 +424,19 @@ class OpenBoundary:
         return out[keep], parent[keep]
 
     # bookkeeping ---------------------------------------------------------------------------
-    def summary(self, l0_volume: float) -> dict:
-        """Counts and the volume balance through this edge (m³, or m² per metre in 2D)."""
-        particle_volume = (self.fluid_in - self.fluid_out) * l0_volume
+    def summary(self, l0_volume: float, state: dict | None = None) -> dict:
+        """Counts and the volume balance through this edge (m³, or m² per metre in 2D),
+        from ``state`` (:meth:`state_dict`; a distributed run passes the counts summed over
+        its ranks) or this strip's own."""
+        st = self.state_dict() if state is None else state
+        flux = st["flux_volume"]
+        particle_volume = (st["fluid_in"] - st["fluid_out"]) * l0_volume
         return dict(name=self.name, side=self.side, layers=self.layers,
-                    fluid_in=self.fluid_in, fluid_out=self.fluid_out,
-                    buffer_created=self.created, buffer_deleted=self.deleted,
-                    particle_volume=particle_volume, flux_volume=self.flux_volume,
-                    relative_difference=((particle_volume - self.flux_volume)
-                                         / abs(self.flux_volume)
-                                         if self.flux_volume else None))
+                    fluid_in=st["fluid_in"], fluid_out=st["fluid_out"],
+                    buffer_created=st["created"], buffer_deleted=st["deleted"],
+                    particle_volume=particle_volume, flux_volume=flux,
+                    relative_difference=((particle_volume - flux) / abs(flux)
+                                         if flux else None))
 
     def state_dict(self) -> dict:
         return dict(fluid_in=self.fluid_in, fluid_out=self.fluid_out, created=self.created,

@@ -539,16 +539,17 @@ class ParallelSimulation(StepLoop):
         self._owned_idx = np.arange(self.particles.size)
         super()._after_topology_change()
 
-    def _boundary_totals(self) -> list[dict]:
-        """Collective: each strip's counters summed over the ranks (the flux is the same
-        on every rank)."""
+    def _boundary_states(self) -> list[dict]:
+        """Collective: each strip's state with its counts summed over the ranks (one
+        Allreduce; the flux is the same on every rank)."""
+        local = np.array([[b.fluid_in, b.fluid_out, b.created, b.deleted]
+                          for b in self.boundaries], dtype=np.int64).reshape(-1)
+        total = allreduce_sum(local, self.comm).reshape(-1, 4)
         out = []
-        for b in self.boundaries:
-            local = np.array([b.fluid_in, b.fluid_out, b.created, b.deleted], dtype=np.int64)
-            total = allreduce_sum(local, self.comm)
+        for b, t in zip(self.boundaries, total, strict=True):
             state = b.state_dict()
-            state.update(fluid_in=int(total[0]), fluid_out=int(total[1]),
-                         created=int(total[2]), deleted=int(total[3]))
+            state.update(fluid_in=int(t[0]), fluid_out=int(t[1]), created=int(t[2]),
+                         deleted=int(t[3]))
             out.append(state)
         return out
 
@@ -956,27 +957,12 @@ class ParallelSimulation(StepLoop):
                     solver=dict(self.scheme.stats), memory_bytes=memory,
                     parallel=self.parallel_stats(), **self._boundary_summary())
 
-    def _boundary_summary(self) -> dict:
-        """``open_boundaries`` with every rank's counts (collective; none: {})."""
-        if not self.boundaries:
-            return {}
-        vol = self.params.l0 ** self.params.dim
-        totals = self._boundary_totals()
-        out = []
-        for b, total in zip(self.boundaries, totals, strict=True):
-            mine = b.state_dict()
-            b.load_state_dict(total)
-            out.append(b.summary(vol))
-            b.load_state_dict(mine)
-        spent = float(allreduce_max(np.array([self.boundary_s]), self.comm)[0])
-        return dict(open_boundaries=out, open_boundary_s=spent)
-
     # restart ----------------------------------------------------------------------------
     def state_dict(self) -> dict | None:
         """The state of :meth:`Simulation.state_dict` (every particle, sorted by gid) on
         rank 0, None on the other ranks (collective). Either driver continues from it on
         any number of ranks."""
-        totals = self._boundary_totals() if self.boundaries else []
+        totals = self._boundary_states() if self.boundaries else []
         full = self.gather()
         if full is None:
             return None
