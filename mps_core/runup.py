@@ -352,7 +352,8 @@ def build(cfg: dict, stage1: dict, base_dir: Path, handoff_path: str | Path,
             far_level = out_cfg["level"] if out_cfg["level"] is not None else level
             bed_far = domain.bed_far if domain.bed_far is not None else domain.bed_edge
             strips.append(OpenBoundary(
-                _PerRowConstant(far_level, -float(out_cfg["speed"]), bed_far),
+                ConstantForcing(eta=float(far_level), un=-float(out_cfg["speed"]),
+                                bed=bed_far),
                 edge=length, side=-1, name="outflow", **gauge))
     except HandoffError as exc:
         raise _err("--inflow", exc) from None
@@ -417,19 +418,6 @@ def build(cfg: dict, stage1: dict, base_dir: Path, handoff_path: str | Path,
                  strips=strips, products=products, gauges=gauge_set, sampler=sampler,
                  start_time=float(start), end_time=float(end), level=float(level), crs=crs,
                  handoff_path=str(handoff_path), info=info)
-
-
-class _PerRowConstant(ConstantForcing):
-    """A constant level and velocity over a bed given per row (a landward level outflow)."""
-
-    def __init__(self, eta: float, un: float, bed: np.ndarray) -> None:
-        super().__init__(eta=float(eta), un=float(un))
-        self._bed = np.asarray(bed, float)
-
-    def sample(self, t: float):
-        st = super().sample(t)
-        st.bed = np.broadcast_to(self._bed, st.bed.shape).copy()
-        return st
 
 
 def make_simulation(runup: Runup, comm=None):

@@ -43,23 +43,25 @@ class EdgeForcing(Protocol):
 @dataclass
 class ConstantForcing:
     """A fixed level ``eta``, velocity ``un`` into the domain (negative: out of it) and
-    ``us`` along the edge, over a bed at ``bed``."""
+    ``us`` along the edge, over a bed at ``bed`` (one value, or one per row)."""
 
     eta: float
     un: float = 0.0
     us: float = 0.0
-    bed: float = 0.0
+    bed: float | np.ndarray = 0.0
 
     def __post_init__(self) -> None:
-        self._n = 0
+        self._state = EdgeState(*(np.zeros(0) for _ in range(5)))
 
     def bind(self, s_rows: np.ndarray) -> None:
-        self._n = int(np.asarray(s_rows).size)
+        n = int(np.asarray(s_rows).size)
+        bed = np.broadcast_to(np.asarray(self.bed, float), (n,)).copy()
+        self._state = EdgeState(np.full(n, float(self.eta)), np.full(n, float(self.un)),
+                                np.full(n, float(self.us)), np.zeros(n), bed)
 
     def sample(self, t: float) -> EdgeState:
-        n = self._n
-        return EdgeState(np.full(n, self.eta), np.full(n, self.un), np.full(n, self.us),
-                         np.zeros(n), np.full(n, self.bed))
+        """The one state (shared: callers read it, never write it)."""
+        return self._state
 
     def time_range(self) -> tuple[float, float]:
         return (-np.inf, np.inf)
@@ -80,9 +82,12 @@ class HandoffForcing:
         self.bed_override = bed
         self.consumer = consumer
         self._s = np.zeros(0)
+        #: the last two samples by time: a step asks for t and t + dt several times
+        self._cache: dict[float, EdgeState] = {}
 
     def bind(self, s_rows: np.ndarray) -> None:
         s_rows = np.atleast_1d(np.asarray(s_rows, float))
+        self._cache = {}
         x, y = self.frame.to_world(s_rows, np.zeros_like(s_rows))
         self._s = self.handoff.require_edge(np.column_stack([x, y]), self.tol,
                                             consumer=self.consumer)
@@ -91,6 +96,17 @@ class HandoffForcing:
         return self.handoff.t_range
 
     def sample(self, t: float) -> EdgeState:
+        """The state at the rows at ``t`` (shared: callers read it, never write it)."""
+        hit = self._cache.get(t)
+        if hit is not None:
+            return hit
+        state = self._sample(t)
+        if len(self._cache) >= 2:
+            self._cache.pop(next(iter(self._cache)))
+        self._cache[t] = state
+        return state
+
+    def _sample(self, t: float) -> EdgeState:
         h = self.handoff
         f = h.sample(t, self._s)
         us, un = self.frame.rotate(f["u"], f["v"])
