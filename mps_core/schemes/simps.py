@@ -37,6 +37,9 @@ class SIMPS(Scheme):
     def __init__(self, params) -> None:
         super().__init__(params)
         self._div = np.zeros(0)
+        # an open boundary's Dirichlet values and their Laplacian (work arrays, kept)
+        self._dirichlet = np.zeros((0, 1))
+        self._dirichlet_lap = np.zeros((0, 1))
         method = params.solver
         if method == "auto":
             method = "cg" if self.laplacian_ops.symmetric_poisson else "bicgstab"
@@ -79,9 +82,12 @@ class SIMPS(Scheme):
         if self.prescribed is not None and self.prescribed[0].size:
             # non-zero Dirichlet values: with P = x + P_d (P_d zero on the unknowns),
             # A x = b + <lap P_d> on the unknowns' rows
-            known = np.zeros((n, 1))
+            if self._dirichlet.shape[0] != n:
+                self._dirichlet = np.zeros((n, 1))
+                self._dirichlet_lap = np.zeros((n, 1))
+            known, lap = self._dirichlet, self._dirichlet_lap
+            known[:] = 0.0
             known[self.prescribed[0], 0] = self.prescribed[1]
-            lap = np.zeros((n, 1))
             self.laplacian_ops.laplacian(st.ops, known, solve, lap)
             b = b + lap[rows, 0]
         return rows, a, diag, b, np.maximum(particles.p[rows], 0.0)
