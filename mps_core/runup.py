@@ -445,12 +445,15 @@ def make_simulation(runup: Runup, comm=None):
 # -- sampling the particles (serial, or merged over the ranks) ---------------------------------
 
 def _owned_particles(sim) -> Particles:
-    """This rank's own particles (serial: all)."""
+    """The particles as the samplers see them (they read x, v and kind): serial, all of
+    them; distributed, the local arrays with the ghosts' kind set to -1 (no sampler counts
+    them: their owners do), one int8 array instead of a copy of every field."""
+    pt = sim.particles
     if not hasattr(sim, "gather"):
-        return sim.particles
-    from mps_core.parallel.driver import rows_of
-
-    return rows_of(sim.particles, sim._owned_idx)
+        return pt
+    kind = np.full(pt.size, -1, dtype=np.int8)
+    kind[sim._owned_idx] = pt.kind[sim._owned_idx]
+    return Particles(x=pt.x, v=pt.v, p=pt.p, n=pt.n, kind=kind, body=pt.body, gid=pt.gid)
 
 
 def _merged(sim, stats):
