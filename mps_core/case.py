@@ -97,16 +97,19 @@ def _type_hint(err) -> str:
     return ""
 
 
-def _schema_errors(config: dict) -> None:
-    """JSON-schema check; the deepest error becomes a CaseConfigError naming its key."""
+def schema_errors(config: dict, root: dict, section: str = "") -> None:
+    """JSON-schema check of ``config`` against ``root``; the deepest error becomes a
+    CaseConfigError naming its key (under ``section``, e.g. ``stage2``, where given)."""
     import jsonschema
 
-    validator = jsonschema.Draft7Validator(schema())
+    validator = jsonschema.Draft7Validator(root)
     errors = sorted(validator.iter_errors(config), key=lambda e: (-len(e.path), str(e.path)))
     if not errors:
         return
     err = errors[0]
     key = _key(err.path)
+    if section:
+        key = f"{section}.{key}" if err.path else section
     if err.validator == "additionalProperties":
         allowed = sorted(err.schema.get("properties", {}))
         extra = sorted(set(err.instance) - set(allowed))
@@ -115,9 +118,27 @@ def _schema_errors(config: dict) -> None:
     if err.validator == "required":
         missing = [k for k in err.validator_value if k not in err.instance]
         name = missing[0] if missing else err.message
-        raise CaseConfigError(f"{key}.{name}" if err.path else name,
+        raise CaseConfigError(f"{key}.{name}" if err.path or section else name,
                               f"missing required key {name!r}")
     raise CaseConfigError(key, err.message + _type_hint(err))
+
+
+def read_mapping(path: str | Path) -> dict:
+    """The YAML mapping in the file ``path``; CaseConfigError naming the file when it is
+    missing, unreadable, not YAML (one line) or not a mapping."""
+    path = Path(path)
+    if not path.is_file():
+        raise CaseConfigError(str(path), "config file does not exist")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = yaml.safe_load(fh)
+    except yaml.YAMLError as exc:
+        raise CaseConfigError(str(path), f"not valid YAML: {yaml_error_line(exc)}") from None
+    except (UnicodeDecodeError, OSError) as exc:
+        raise CaseConfigError(str(path), f"cannot read the config: {exc}") from None
+    if not isinstance(doc, dict):
+        raise CaseConfigError(str(path), "the config must be a mapping")
+    return doc
 
 
 def _apply_defaults(value: Any, sub: dict, root: dict) -> Any:
@@ -147,17 +168,7 @@ def _apply_defaults(value: Any, sub: dict, root: dict) -> Any:
 def load(path: str | Path) -> dict:
     """Read and :func:`validate` the case YAML at ``path``; the name defaults to its stem."""
     path = Path(path)
-    if not path.is_file():
-        raise CaseConfigError(str(path), "config file does not exist")
-    try:
-        with open(path, encoding="utf-8") as fh:
-            doc = yaml.safe_load(fh)
-    except yaml.YAMLError as exc:
-        raise CaseConfigError(str(path), f"not valid YAML: {yaml_error_line(exc)}") from None
-    except (UnicodeDecodeError, OSError) as exc:
-        raise CaseConfigError(str(path), f"cannot read the config: {exc}") from None
-    if not isinstance(doc, dict):
-        raise CaseConfigError(str(path), "the config must be a mapping")
+    doc = read_mapping(path)
     doc.setdefault("name", re.sub(r"[^A-Za-z0-9_.-]", "_", path.stem) or "case")
     return validate(doc)
 
@@ -170,7 +181,7 @@ def validate(config: dict) -> dict:
     bad = first_nonfinite(config)
     if bad is not None:  # YAML's .nan and .inf are numbers to the schema
         raise CaseConfigError(*bad)
-    _schema_errors(config)
+    schema_errors(config, schema())
     out = _apply_defaults(config, schema(), schema())
     out.setdefault("name", "case")
     par = config.get("parallel") or {}

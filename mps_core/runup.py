@@ -39,10 +39,10 @@ import yaml
 
 from mps_core.boundaries import EdgeFrame, HandoffForcing, OpenBoundary
 from mps_core.boundaries.forcing import ConstantForcing
-from mps_core.case import CaseConfigError, _apply_defaults, _key, _type_hint
+from mps_core.case import CaseConfigError, _apply_defaults, read_mapping, schema_errors
 from mps_core.params import Params, sound_speed_for_depth
 from mps_core.particles import Particles
-from tsunami_io.inputs import first_nonfinite, yaml_error_line
+from tsunami_io.inputs import first_nonfinite
 
 #: the stage-3 handoff's and the products' producer
 PRODUCER = "mps_core runup"
@@ -56,26 +56,12 @@ def schema() -> dict:
 
 def validate(section: Any) -> dict:
     """Schema check (keys named ``stage2.<key>``) and defaults of the ``stage2`` section."""
-    import jsonschema
-
     if not isinstance(section, dict):
         raise CaseConfigError("stage2", "the stage2 section must be a mapping")
     bad = first_nonfinite(section, "stage2")
     if bad is not None:
         raise CaseConfigError(*bad)
-    errors = sorted(jsonschema.Draft7Validator(schema()).iter_errors(section),
-                    key=lambda e: (-len(e.path), str(e.path)))
-    if errors:
-        err = errors[0]
-        key = "stage2" + ("." + _key(err.path) if err.path else "")
-        if err.validator == "additionalProperties":
-            extra = sorted(set(err.instance) - set(err.schema.get("properties", {})))
-            raise CaseConfigError(key, f"unknown key(s) {', '.join(map(repr, extra))}")
-        if err.validator == "required":
-            missing = [k for k in err.validator_value if k not in err.instance]
-            name = missing[0] if missing else err.message
-            raise CaseConfigError(f"{key}.{name}", f"missing required key {name!r}")
-        raise CaseConfigError(key, err.message + _type_hint(err))
+    schema_errors(section, schema(), "stage2")
     return _apply_defaults(section, schema(), schema())
 
 
@@ -83,16 +69,7 @@ def load_scenario(path: str | Path) -> tuple[dict, dict, Path, str]:
     """(the validated ``stage2`` section, the raw ``stage1`` section or {}, the config's
     directory, the scenario name) of the scenario YAML at ``path``."""
     path = Path(path)
-    if not path.is_file():
-        raise CaseConfigError(str(path), "config file does not exist")
-    try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        raise CaseConfigError(str(path), f"not valid YAML: {yaml_error_line(exc)}") from None
-    except (UnicodeDecodeError, OSError) as exc:
-        raise CaseConfigError(str(path), f"cannot read the config: {exc}") from None
-    if not isinstance(doc, dict):
-        raise CaseConfigError(str(path), "the config must be a mapping")
+    doc = read_mapping(path)
     if "stage2" not in doc:
         raise CaseConfigError("stage2", f"missing required section 'stage2' in {path}")
     stage1 = doc.get("stage1") or {}
