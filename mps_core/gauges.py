@@ -41,11 +41,12 @@ from mps_core.products import (
     BedFunction,
     ColumnStats,
     Footprint,
+    column_coords,
     evaluate_bed,
 )
 from tsunami_io.cf import global_attributes, write_dataset
 
-__all__ = ["DiscSampler", "OutputSchedule", "ParticleGauges"]
+__all__ = ["DiscSampler", "OutputSchedule", "ParticleGauges", "ScheduledColumns"]
 
 
 @njit(**SERIAL)
@@ -58,15 +59,7 @@ def _disc_columns(x, v, kind, fluid, three_d, s_slice, pX, ps, r2, gX0, gs0, inv
     for p in range(x.shape[0]):
         if kind[p] != fluid:
             continue
-        X = x[p, 0]
-        if three_d:
-            s = x[p, 1]
-            us = v[p, 1]
-            z = x[p, 2]
-        else:
-            s = s_slice
-            us = 0.0
-            z = x[p, 1]
+        X, s, us, z = column_coords(x, v, p, three_d, s_slice)
         fi = (X - gX0) * inv_b
         fj = (s - gs0) * inv_b
         if not (fi >= 0.0 and fi < nbx and fj >= 0.0 and fj < nbs):
@@ -203,7 +196,26 @@ def _gauge_list(gauges: Any) -> list[tuple[str, float, float]]:
     return out
 
 
-class ParticleGauges:
+class ScheduledColumns:
+    """A series of column samples at fixed points (``sampler``: a :class:`DiscSampler`)
+    taken on an :class:`OutputSchedule` (``schedule``); subclasses store a record in
+    ``record_stats(stats, t)`` (merged over the ranks in a distributed run)."""
+
+    sampler: DiscSampler
+    schedule: OutputSchedule
+
+    def record(self, particles: Particles, t: float) -> bool:
+        """Sample the points at ``t`` if a record is due; returns whether it was."""
+        if not self.schedule.due(t):
+            return False
+        self.record_stats(self.sampler.stats(particles), t)
+        return True
+
+    def record_stats(self, stats: ColumnStats, t: float) -> None:
+        raise NotImplementedError
+
+
+class ParticleGauges(ScheduledColumns):
     """Virtual gauges (name, x, y) of the stage-1 frame, sampled from the particles (module
     docstring for the definitions). ``interval`` (s) thins the records to the first call at
     or after each ``start + k interval`` (default: every call, as stage 1 samples every root
@@ -231,13 +243,6 @@ class ParticleGauges:
         self.schedule = OutputSchedule(interval, start)
         self.times: list[float] = []
         self._rows: list[np.ndarray] = []  # (4, gauges): eta, u, v, depth
-
-    def record(self, particles: Particles, t: float) -> bool:
-        """Sample the gauges at ``t`` if a record is due; returns whether it was."""
-        if not self.schedule.due(t):
-            return False
-        self.record_stats(self.sampler.stats(particles), t)
-        return True
 
     def record_stats(self, stats: ColumnStats, t: float) -> None:
         """Record the (merged, for MPI) per-gauge sums of :meth:`DiscSampler.stats` at ``t``."""

@@ -37,8 +37,7 @@ from typing import Any
 import numpy as np
 
 from mps_core.boundaries.frame import EdgeFrame
-from mps_core.gauges import DiscSampler, OutputSchedule
-from mps_core.particles import Particles
+from mps_core.gauges import DiscSampler, OutputSchedule, ScheduledColumns
 from mps_core.products import PRODUCER, BedFunction, ColumnStats, Footprint, evaluate_bed
 from tsunami_io.handoff import polyline_points, write_handoff
 
@@ -72,7 +71,7 @@ def slice_crossings(vertices: np.ndarray, frame: EdgeFrame, s_slice: float
     return out
 
 
-class HandoffSampler:
+class HandoffSampler(ScheduledColumns):
     """The stage-3 handoff along ``polyline`` (stage-1 frame) of a run in ``frame`` (module
     docstring for the definitions). ``length`` and ``s_range`` (optional) describe the
     domain; when given, a point outside it is refused by index."""
@@ -126,13 +125,6 @@ class HandoffSampler:
         self.schedule = OutputSchedule(interval, start)
         self.times: list[float] = []
         self._rows: list[np.ndarray] = []  # (3, points): eta, u, v
-
-    def record(self, particles: Particles, t: float) -> bool:
-        """Sample the points at ``t`` if the next output time is reached; returns whether."""
-        if not self.schedule.due(t):
-            return False
-        self.record_stats(self.sampler.stats(particles), t)
-        return True
 
     def record_stats(self, stats: ColumnStats, t: float) -> None:
         """Record the (merged, for MPI) per-point sums of :meth:`DiscSampler.stats` at ``t``."""

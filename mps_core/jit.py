@@ -28,6 +28,8 @@ PAIR_INLINE = dict(cache=True, fastmath=False, error_model="numpy", boundscheck=
                    nogil=True, inline="always")
 #: serial kernels and small helpers
 SERIAL = dict(cache=True, fastmath=False, error_model="numpy", boundscheck=False, nogil=True)
+#: inline helpers of the SERIAL kernels
+SERIAL_INLINE = dict(SERIAL, inline="always")
 
 
 def set_threads(threads: int | None) -> int:

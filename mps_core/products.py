@@ -51,7 +51,7 @@ import xarray as xr
 from numba import njit
 
 from mps_core.boundaries.frame import EdgeFrame
-from mps_core.jit import SERIAL
+from mps_core.jit import SERIAL, SERIAL_INLINE
 from mps_core.particles import FLUID, Particles
 from tsunami_io.cf import global_attributes, write_dataset
 
@@ -230,6 +230,15 @@ def _frame_args(frame: EdgeFrame) -> tuple[float, float, float, float, float, fl
     return float(ox), float(oy), float(tx), float(ty), float(nx), float(ny)
 
 
+@njit(**SERIAL_INLINE)
+def column_coords(x, v, p, three_d, s_slice):
+    """(X, s, u_s, z) of particle p in the edge frame: a 2D run's slice lies at
+    ``s_slice``, with no velocity along the edge."""
+    if three_d:
+        return x[p, 0], x[p, 1], v[p, 1], x[p, 2]
+    return x[p, 0], s_slice, 0.0, x[p, 1]
+
+
 @njit(**SERIAL)
 def _bin_cells(x, v, kind, fluid, three_d, s_slice, ox, oy, tx, ty, nxv, nyv, x0, y0,
                inv_cell, ncx, ncy, active, top, sum_s, sum_n, count, touched):
@@ -240,15 +249,7 @@ def _bin_cells(x, v, kind, fluid, three_d, s_slice, ox, oy, tx, ty, nxv, nyv, x0
     for p in range(x.shape[0]):
         if kind[p] != fluid:
             continue
-        X = x[p, 0]
-        if three_d:
-            s = x[p, 1]
-            us = v[p, 1]
-            z = x[p, 2]
-        else:
-            s = s_slice
-            us = 0.0
-            z = x[p, 1]
+        X, s, us, z = column_coords(x, v, p, three_d, s_slice)
         fi = (ox + s * tx + X * nxv - x0) * inv_cell
         fj = (oy + s * ty + X * nyv - y0) * inv_cell
         if not (fi >= 0.0 and fi < ncx and fj >= 0.0 and fj < ncy):
