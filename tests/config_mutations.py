@@ -13,7 +13,28 @@ import copy
 import math
 from typing import Any
 
+import pytest
+from hypothesis import HealthCheck
 from hypothesis import strategies as st
+
+from tsunami_io.inputs import MEMORY_ENV
+
+#: hypothesis settings of every config property test (reproducible, no example database)
+COMMON = dict(deadline=None, derandomize=True, database=None,
+              suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                     HealthCheck.too_slow])
+
+
+@pytest.fixture
+def cli_guard(monkeypatch):
+    """A 2 GB memory budget, so that mutated sizes are refused before they allocate (the
+    machine is shared), and the numba thread count restored after the CLI set its own."""
+    import numba
+
+    monkeypatch.setenv(MEMORY_ENV, "2")
+    before = numba.get_num_threads()
+    yield
+    numba.set_num_threads(before)
 
 #: what a number may become
 NUMBER_VALUES = (math.nan, math.inf, -math.inf, -1.0, -1, 0, 0.0, 1.0e-300, 1.0e300, 10**12,

@@ -8,15 +8,13 @@ from __future__ import annotations
 
 import re
 
-import numba
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mps_core.cli import main
-from tests.config_mutations import mutated
-from tsunami_io.inputs import MEMORY_ENV
+from tests.config_mutations import COMMON, cli_guard, mutated  # noqa: F401
 
 DAM = {
     "name": "prop_dam",
@@ -39,22 +37,7 @@ BOX = {
 
 ERROR = re.compile(r"mps-stage: (config|restart) error: ([\w.\[\]-]+|\S+\.(yaml|h5)): .+")
 
-COMMON = dict(deadline=None, derandomize=True, database=None,
-              suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                     HealthCheck.too_slow])
-
-
-@pytest.fixture(autouse=True)
-def _restore_threads():
-    before = numba.get_num_threads()
-    yield
-    numba.set_num_threads(before)
-
-
-@pytest.fixture(autouse=True)
-def _small_memory_budget(monkeypatch):
-    """Mutated sizes that a 2 GB budget refuses never allocate (the machine is shared)."""
-    monkeypatch.setenv(MEMORY_ENV, "2")
+pytestmark = pytest.mark.usefixtures("cli_guard")
 
 
 def _check(tmp_path, capsys, doc, restart: str | None) -> None:

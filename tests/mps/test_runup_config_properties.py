@@ -8,16 +8,14 @@ from __future__ import annotations
 
 import re
 
-import numba
 import numpy as np
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 
 from mps_core.cli import main
-from tests.config_mutations import mutated
+from tests.config_mutations import COMMON, cli_guard, mutated  # noqa: F401
 from tsunami_io.handoff import write_handoff
-from tsunami_io.inputs import MEMORY_ENV
 
 STAGE2 = {"l0": 0.1, "length": 1.0, "dim": 2, "edge": {"inland": "right", "tolerance": 1.0},
           "terrain": {"kind": "flat", "depth": 0.5}, "end_time": 0.2, "level": 0.0,
@@ -29,21 +27,7 @@ STAGE2 = {"l0": 0.1, "length": 1.0, "dim": 2, "edge": {"inland": "right", "toler
           "output": {"checkpoint_interval": 0.1, "progress": False}}
 
 ERROR = re.compile(r"mps-stage: (config|restart) error: ([\w.\[\]-]+|\S+\.(yaml|nc|h5)): .+")
-COMMON = dict(deadline=None, derandomize=True, database=None,
-              suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                     HealthCheck.too_slow])
-
-
-@pytest.fixture(autouse=True)
-def _restore_threads():
-    before = numba.get_num_threads()
-    yield
-    numba.set_num_threads(before)
-
-
-@pytest.fixture(autouse=True)
-def _small_memory_budget(monkeypatch):
-    monkeypatch.setenv(MEMORY_ENV, "2")
+pytestmark = pytest.mark.usefixtures("cli_guard")
 
 
 @pytest.fixture(scope="module")

@@ -9,26 +9,17 @@ import re
 
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 
 from swe_stage.cli import main
-from tests.config_mutations import mutated
+from tests.config_mutations import COMMON, cli_guard, mutated  # noqa: F401
 from tests.swe.test_cli import BASE
-from tsunami_io.inputs import MEMORY_ENV
 
 #: one line: "swe-stage: config error: <key>: <message>", the key a config key or the file
 ERROR = re.compile(r"swe-stage: config error: (stage1[\w.\[\]-]*|scenario|\S+\.yaml|"
                    r"[A-Za-z_][\w]*): .+")
 
-COMMON = dict(deadline=None, derandomize=True, database=None,
-              suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                     HealthCheck.too_slow])
-
-
-@pytest.fixture(autouse=True)
-def _small_memory_budget(monkeypatch):
-    """Mutated sizes that a 2 GB budget refuses never allocate (the machine is shared)."""
-    monkeypatch.setenv(MEMORY_ENV, "2")
+pytestmark = pytest.mark.usefixtures("cli_guard")
 
 
 def _check(tmp_path, capsys, doc) -> None:
