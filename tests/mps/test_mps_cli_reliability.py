@@ -30,6 +30,7 @@ import yaml
 
 from mps_core.cli import main
 from mps_core.io import read_snapshot, validate_xdmf
+from tests.cli_signals import check_interrupted, interrupt
 
 ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
@@ -250,31 +251,8 @@ def test_a_signal_ends_the_run_cleanly_with_128_plus_its_number(tmp_path, signum
     proc = subprocess.Popen([sys.executable, "-c", SLOW_WRITE, "case", str(cfg), "--out",
                              str(out), "--no-progress"], cwd=tmp_path, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        if when == "start":
-            time.sleep(0.5)
-        elif when == "middle":
-            t0 = time.monotonic()
-            while not (out / "particles.xdmf").exists():
-                assert time.monotonic() - t0 < 120 and proc.poll() is None
-                time.sleep(0.05)
-            time.sleep(0.5)
-        else:
-            assert proc.stdout.readline().strip() == "WRITING"
-        sent = time.monotonic()
-        proc.send_signal(signum)
-        rc = proc.wait(timeout=30)
-        took = time.monotonic() - sent
-    finally:
-        proc.kill()
-        proc.wait()
-    err = proc.stderr.read()
-    if when == "start":  # perhaps before main() installed its handlers: killed by the signal
-        assert rc in (128 + signum, -signum), (rc, err)
-    else:
-        assert rc == 128 + signum, (rc, err)
-        assert "Traceback" not in err and f"interrupted by {signal.Signals(signum).name}" in err
-    assert took < 10.0, took
+    rc, err, took = interrupt(proc, signum, when, (out / "particles.xdmf").exists, 0.5)
+    check_interrupted(rc, err, took, signum, when)
     _left_clean(out)
     if when == "writes":  # the snapshot being written when the signal came was completed
         assert len(list((out / "particles").glob("particles_*.h5"))) == 2

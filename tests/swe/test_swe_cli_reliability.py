@@ -17,7 +17,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -25,6 +24,7 @@ import xarray as xr
 import yaml
 
 from swe_stage.cli import main
+from tests.cli_signals import check_interrupted, interrupt
 from tests.swe.test_cli import BASE
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -180,13 +180,6 @@ def _start(tmp_path: Path, when: str) -> tuple[subprocess.Popen, Path]:
     return proc, out
 
 
-def _wait_for(pred, timeout: float = 120.0) -> None:
-    t0 = time.monotonic()
-    while not pred():
-        assert time.monotonic() - t0 < timeout, "timed out waiting"
-        time.sleep(0.05)
-
-
 def _left_clean(out: Path) -> None:
     """No temporary file; every netCDF file under its final name opens complete; no
     run.json (the run did not finish)."""
@@ -204,28 +197,9 @@ def _left_clean(out: Path) -> None:
 @pytest.mark.parametrize("when", ["start", "middle", "writes"])
 def test_a_signal_ends_the_run_cleanly_with_128_plus_its_number(tmp_path, signum, when):
     proc, out = _start(tmp_path, when)
-    try:
-        if when == "start":
-            time.sleep(0.5)
-        elif when == "middle":
-            _wait_for(out.exists)  # created just before the run starts
-            time.sleep(2.0)
-        else:
-            assert proc.stdout.readline().strip() == "WRITING"
-        sent = time.monotonic()
-        proc.send_signal(signum)
-        rc = proc.wait(timeout=30)
-        took = time.monotonic() - sent
-    finally:
-        proc.kill()
-        proc.wait()
-    err = proc.stderr.read()
-    if when == "start":  # perhaps before main() installed its handlers: killed by the signal
-        assert rc in (128 + signum, -signum), (rc, err)
-    else:
-        assert rc == 128 + signum, (rc, err)
-        assert "Traceback" not in err and f"interrupted by {signal.Signals(signum).name}" in err
-    assert took < 10.0, took
+    # "middle": the output directory is created just before the run starts
+    rc, err, took = interrupt(proc, signum, when, out.exists, 2.0)
+    check_interrupted(rc, err, took, signum, when)
     _left_clean(out)
     if when == "writes":  # the file being written when the signal came was completed
         assert out.is_dir() and list(out.glob("products_*.nc"))
