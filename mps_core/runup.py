@@ -489,12 +489,12 @@ def fluid_count(sim) -> int:
     return int(sim.counts["fluid"])
 
 
-def mass_balance(runup: Runup, sim, fluid_start: int) -> dict:
+def mass_balance(runup: Runup, sim, fluid_start: int, summary: dict | None = None) -> dict:
     """The volume through the edges against the change of fluid volume in the domain:
     ΔV = (N_fluid - N_fluid,start) l0^d against Σ the strips' imposed flux ∫∫ (η - b)⁺ u_n
     (m³; per metre of width in 2D), relative to Σ |flux| (the volume that crossed), and
     the particles' own count through each edge."""
-    summary = sim.summary()["open_boundaries"]
+    summary = (sim.summary() if summary is None else summary)["open_boundaries"]
     vol = runup.params.l0 ** runup.params.dim
     change = (fluid_count(sim) - fluid_start) * vol
     flux = float(sum(s["flux_volume"] for s in summary))
@@ -581,8 +581,8 @@ def run_runup(runup: Runup, sim, out_dir: str | Path, *, restart: dict | None = 
     wall = time.perf_counter() - wall0
     if snaps is not None:
         snaps.close()
-    balance = mass_balance(runup, sim, fluid_start)
-    summ = sim.summary()
+    summ = sim.summary()  # collective in a distributed run: once
+    balance = mass_balance(runup, sim, fluid_start, summ)
     files = {"snapshots": "particles.xdmf", "products": "products.nc"}
     if root:
         runup.products.write(out / "products.nc", runup.crs)
