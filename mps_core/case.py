@@ -60,6 +60,11 @@ class CaseConfigError(ValueError):
         self.key = key
 
 
+class RestartError(CaseConfigError):
+    """A restart file that cannot be read or does not belong to the run (``key``: its
+    path)."""
+
+
 # -- schema ---------------------------------------------------------------------------------
 
 @lru_cache(maxsize=1)

@@ -43,15 +43,11 @@ from typing import Any
 
 import numpy as np
 
-from mps_core.case import Case, CaseConfigError
+from mps_core.case import Case, CaseConfigError, RestartError
 from tsunami_io.progress import progress_bar
 
 CHECKPOINT_DIR = "checkpoints"
 _CHECKPOINT = re.compile(r"checkpoint_(\d+)\.h5")
-
-
-class RestartError(CaseConfigError):
-    """A restart file that cannot be read or does not belong to the case (``key``: its path)."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -414,7 +410,6 @@ def _main(argv: list[str] | None, comm) -> int:
     from mps_core.case import build, load, make_simulation
     from mps_core.parallel.comm import agree_error
     from mps_core.runinfo import current_rss_bytes, return_large_frees_to_os
-    from tsunami_io.inputs import InputError, prepare_output_dir, remove_if_empty
 
     return_large_frees_to_os()  # freed particle-size arrays go back to the system
     baseline = current_rss_bytes()
@@ -433,116 +428,127 @@ def _main(argv: list[str] | None, comm) -> int:
         return error is None
 
     if args.command == "runup":
-        return _runup(args, comm, root, agreed)
+        return _runup(args, comm, root, agreed, refused)
+    out = Path(args.out) if args.command == "case" else None
+
+    def build_case():
+        return build(load(args.config))
+
+    def prepare(case):
+        sim = make_simulation(case, comm)
+        restart = load_restart(case, sim, args.restart) if args.restart is not None else None
+        return sim, restart
+
+    def describe(case, sim, restart) -> str:
+        note = f", restart from step {restart['step']}" if restart else ""
+        return f"{_describe(case, sim)}{note}"
+
+    def run(case, sim, restart):
+        return run_case(case, sim, out, restart=restart,
+                        progress=False if args.no_progress else None,
+                        baseline_rss=baseline, config_path=args.config)
+
+    def report(case, summary) -> str:
+        rate = summary["particle_steps_per_s"] or 0.0
+        ranks = f"{summary['ranks']} ranks x " if summary["ranks"] > 1 else ""
+        return (f"mps-stage: {case.name}: {summary['steps']} steps to t = "
+                f"{summary['simulated_time_s']:.4g} s, {summary['particles']['total']} "
+                f"particles ({summary['particles']['fluid']} fluid), "
+                f"{summary['wall_time_s']:.2f} s wall, {rate / 1e6:.2f} M "
+                f"particle-steps/s ({ranks}{summary['threads']} threads) -> {out}")
+
+    unstable = None if out is None else f" (state in {out / 'unstable.json'})"
+    return _checked_run(root, agreed, refused, build_case, prepare, out,
+                        args.command == "check", describe, run, report, unstable)
+
+
+def _checked_run(root: bool, agreed, refused, build, prepare, out: Path | None, check: bool,
+                 describe, run, report, unstable_note: str | None = None) -> int:
+    """The two phases of every command: ``build()`` (local work) and ``prepare(thing) ->
+    (sim, restart)`` with the output directory (collective), each refusal agreed over the
+    ranks (exit 2, one line, nothing written); then ``--check``'s summary line, or
+    ``run(thing, sim, restart)`` and its ``report`` line (an instability: exit 1; an
+    interruption removes the directories this made and still empty)."""
+    from mps_core.simulation import InstabilityError
+    from tsunami_io.inputs import InputError, prepare_output_dir, remove_if_empty
+
     error = None
+    thing = None
     try:  # local work, no collective
-        case = build(load(args.config))
+        thing = build()
     except CaseConfigError as exc:
         error = refused(exc)
     if not agreed(error):
         return 2
     created: list[Path] = []
-    out = Path(args.out) if args.command == "case" else None
+    sim = restart = None
     try:  # collective in a distributed run
-        sim = make_simulation(case, comm)
-        restart = load_restart(case, sim, args.restart) if args.restart is not None else None
-        if out is not None and root:
+        sim, restart = prepare(thing)
+        if out is not None and not check and root:
             created = prepare_output_dir(out, "--out")
     except (CaseConfigError, InputError) as exc:
         error = refused(exc) if isinstance(exc, CaseConfigError) else \
             f"mps-stage: config error: {exc}"
     if not agreed(error):
         return 2
-    if args.command == "check":
-        note = f", restart from step {restart['step']}" if restart else ""
+    if check:
         if root:
-            print(f"mps-stage: config OK: {_describe(case, sim)}{note}")
+            print(f"mps-stage: config OK: {describe(thing, sim, restart)}")
         return 0
-
-    from mps_core.simulation import InstabilityError
-
     try:
-        summary = run_case(case, sim, out, restart=restart,
-                           progress=False if args.no_progress else None,
-                           baseline_rss=baseline, config_path=args.config)
+        summary = run(thing, sim, restart)
     except InstabilityError as exc:
         if root:
-            print(f"mps-stage: unstable: {exc} (state in {out / 'unstable.json'})",
-                  file=sys.stderr)
+            print(f"mps-stage: unstable: {exc}{unstable_note or ''}", file=sys.stderr)
         return 1
     except BaseException:
         remove_if_empty(created)
         raise
-    rate = summary["particle_steps_per_s"] or 0.0
-    ranks = f"{summary['ranks']} ranks x " if summary["ranks"] > 1 else ""
     if root:
-        print(f"mps-stage: {case.name}: {summary['steps']} steps to t = "
-              f"{summary['simulated_time_s']:.4g} s, {summary['particles']['total']} "
-              f"particles ({summary['particles']['fluid']} fluid), "
-              f"{summary['wall_time_s']:.2f} s wall, {rate / 1e6:.2f} M particle-steps/s "
-              f"({ranks}{summary['threads']} threads) -> {out}")
+        print(report(thing, summary))
     return 0
 
 
-def _runup(args, comm, root: bool, agreed) -> int:
+def _runup(args, comm, root: bool, agreed, refused) -> int:
     """``mps-stage runup``: build (every check before any work, agreed over the ranks),
     then run and write under ``--out`` (:func:`mps_core.runup.run_runup`)."""
     from mps_core.runup import build, load_restart, load_scenario, make_simulation, run_runup
-    from mps_core.simulation import InstabilityError
-    from tsunami_io.inputs import InputError, prepare_output_dir, remove_if_empty
 
-    error = None
     if args.out is None and not args.check:
-        error = "mps-stage: config error: --out: required (or --check)"
-    runup = None
-    if error is None:
-        try:  # local work, no collective
-            section, stage1, base, name = load_scenario(args.config)
-            runup = build(section, stage1, base, args.inflow, name=name)
-        except CaseConfigError as exc:
-            error = f"mps-stage: config error: {exc}"
-    if not agreed(error):
+        agreed("mps-stage: config error: --out: required (or --check)")
         return 2
-    created: list[Path] = []
     out = None if args.out is None else Path(args.out)
-    restart = None
-    try:  # collective in a distributed run
+
+    def build_runup():
+        section, stage1, base, name = load_scenario(args.config)
+        return build(section, stage1, base, args.inflow, name=name)
+
+    def prepare(runup):
         sim = make_simulation(runup, comm)
-        if args.restart is not None:
-            restart = load_restart(runup, sim, args.restart)
-        if out is not None and not args.check and root:
-            created = prepare_output_dir(out, "--out")
-    except (CaseConfigError, InputError) as exc:
-        what = "restart error" if args.restart and str(args.restart) in str(exc) else \
-            "config error"
-        error = f"mps-stage: {what}: {exc}"
-    if not agreed(error):
-        return 2
-    counts = runup.info["counts"]
-    if args.check:
-        if root:
-            print(f"mps-stage: config OK: {runup.name} run-up {runup.params.dim}D, "
-                  f"{runup.particles.size} particles ({counts['fluid']} fluid), l0 = "
-                  f"{runup.params.l0:g} m, t = {runup.start_time:g}..{runup.end_time:g} s "
-                  f"of {args.inflow}, inland {runup.info['edge_inland']}")
-        return 0
-    try:
-        summary = run_runup(runup, sim, out, restart=restart,
-                            progress=False if args.no_progress else None)
-    except InstabilityError as exc:
-        if root:
-            print(f"mps-stage: unstable: {exc}", file=sys.stderr)
-        return 1
-    except BaseException:
-        remove_if_empty(created)
-        raise
-    if root:
+        restart = load_restart(runup, sim, args.restart) if args.restart else None
+        return sim, restart
+
+    def describe(runup, sim, restart) -> str:
+        counts = runup.info["counts"]
+        note = f", restart from step {restart['step']}" if restart else ""
+        return (f"{runup.name} run-up {runup.params.dim}D, {runup.particles.size} particles "
+                f"({counts['fluid']} fluid), l0 = {runup.params.l0:g} m, t = "
+                f"{runup.start_time:g}..{runup.end_time:g} s of {args.inflow}, inland "
+                f"{runup.info['edge_inland']}{note}")
+
+    def run(runup, sim, restart):
+        return run_runup(runup, sim, out, restart=restart,
+                         progress=False if args.no_progress else None)
+
+    def report(runup, summary) -> str:
         balance = summary["mass_balance"]["relative_difference"]
         note = "" if balance is None else f", mass balance {100 * balance:+.2f} %"
-        print(f"mps-stage: {runup.name} run-up: {summary['steps']} steps to t = "
-              f"{runup.end_time:.4g} s, {summary['particles']['total']} particles"
-              f"{note}, {summary['wall_time_s']:.2f} s wall -> {out}")
-    return 0
+        return (f"mps-stage: {runup.name} run-up: {summary['steps']} steps to t = "
+                f"{runup.end_time:.4g} s, {summary['particles']['total']} particles"
+                f"{note}, {summary['wall_time_s']:.2f} s wall -> {out}")
+
+    return _checked_run(root, agreed, refused, build_runup, prepare, out, args.check,
+                        describe, run, report)
 
 
 if __name__ == "__main__":

@@ -39,7 +39,13 @@ import yaml
 
 from mps_core.boundaries import EdgeFrame, HandoffForcing, OpenBoundary
 from mps_core.boundaries.forcing import ConstantForcing
-from mps_core.case import CaseConfigError, _apply_defaults, read_mapping, schema_errors
+from mps_core.case import (
+    CaseConfigError,
+    RestartError,
+    _apply_defaults,
+    read_mapping,
+    schema_errors,
+)
 from mps_core.params import Params, sound_speed_for_depth
 from mps_core.particles import Particles
 from tsunami_io.inputs import first_nonfinite
@@ -624,13 +630,13 @@ def load_restart(runup: Runup, sim, path: str | Path) -> dict:
     try:
         state = read_checkpoint(path)
     except (CheckpointError, OSError) as exc:
-        raise CaseConfigError(str(path), f"cannot read the checkpoint: {exc}") from None
+        raise RestartError(str(path), f"cannot read the checkpoint: {exc}") from None
     meta = state.get("runup")
     if meta is None or meta.get("config_sha256") != runup.config_sha256():
-        raise CaseConfigError(str(path), "the checkpoint is not of this stage2 config")
+        raise RestartError(str(path), "the checkpoint is not of this stage2 config")
     try:
         sim.load_state_dict(state)
     except (ValueError, KeyError) as exc:
-        raise CaseConfigError(str(path), f"cannot restart from it: {exc}") from None
+        raise RestartError(str(path), f"cannot restart from it: {exc}") from None
     return {"checkpoint": str(path), "step": int(state["step"]), "time": float(state["time"]),
             "fluid_start": int(meta["fluid_start"]), "recorder": state["recorder"]}
