@@ -38,7 +38,12 @@ from mps_core import geometry
 from mps_core.params import Params, sound_speed_for_depth
 from mps_core.particles import KIND_NAMES, Particles
 from mps_core.probes import ProbeSet
-from tsunami_io.inputs import first_nonfinite, memory_refusal, yaml_error_line
+from tsunami_io.inputs import (
+    InputError,
+    first_nonfinite,
+    memory_refusal,
+    read_yaml_mapping,
+)
 
 __all__ = ["CASE_TYPES", "Case", "CaseConfigError", "Event", "OutputPlan", "Tank", "build",
            "load", "make_simulation", "param_key", "schema", "validate"]
@@ -131,19 +136,10 @@ def schema_errors(config: dict, root: dict, section: str = "") -> None:
 def read_mapping(path: str | Path) -> dict:
     """The YAML mapping in the file ``path``; CaseConfigError naming the file when it is
     missing, unreadable, not YAML (one line) or not a mapping."""
-    path = Path(path)
-    if not path.is_file():
-        raise CaseConfigError(str(path), "config file does not exist")
     try:
-        with open(path, encoding="utf-8") as fh:
-            doc = yaml.safe_load(fh)
-    except yaml.YAMLError as exc:
-        raise CaseConfigError(str(path), f"not valid YAML: {yaml_error_line(exc)}") from None
-    except (UnicodeDecodeError, OSError) as exc:
-        raise CaseConfigError(str(path), f"cannot read the config: {exc}") from None
-    if not isinstance(doc, dict):
-        raise CaseConfigError(str(path), "the config must be a mapping")
-    return doc
+        return read_yaml_mapping(path)
+    except InputError as exc:
+        raise CaseConfigError(exc.key, exc.message) from None
 
 
 def _apply_defaults(value: Any, sub: dict, root: dict) -> Any:

@@ -15,7 +15,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from tsunami_io.inputs import first_nonfinite, memory_refusal, yaml_error_line
+from tsunami_io.inputs import (
+    InputError,
+    first_nonfinite,
+    memory_refusal,
+    read_yaml_mapping,
+)
 
 SECTION = "stage1"
 #: top-level keys of a pipeline config (workflow/schemas/config.schema.yaml lists the same)
@@ -47,17 +52,10 @@ def load(path: str | Path) -> tuple[dict, Path]:
     Returns the stage-1 section and the directory relative paths are resolved from.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(str(path), "config file does not exist")
     try:
-        with open(path, encoding="utf-8") as fh:
-            doc = yaml.safe_load(fh)
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(path), f"not valid YAML: {yaml_error_line(exc)}") from None
-    except (UnicodeDecodeError, OSError) as exc:
-        raise ConfigError(str(path), f"cannot read the config: {exc}") from None
-    if not isinstance(doc, dict):
-        raise ConfigError(str(path), "the config must be a mapping")
+        doc = read_yaml_mapping(path)
+    except InputError as exc:
+        raise ConfigError(exc.key, exc.message) from None
     if SECTION in doc:
         unknown = [str(k) for k in doc if k not in PIPELINE_KEYS]
         if unknown:

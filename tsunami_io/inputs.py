@@ -19,7 +19,8 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["MEMORY_ENV", "InputError", "first_nonfinite", "memory_budget", "memory_refusal",
-           "nonfinite_entries", "prepare_output_dir", "remove_if_empty", "yaml_error_line"]
+           "nonfinite_entries", "prepare_output_dir", "read_yaml_mapping", "remove_if_empty",
+           "yaml_error_line"]
 
 
 class InputError(ValueError):
@@ -28,6 +29,7 @@ class InputError(ValueError):
     def __init__(self, key: str, message: str) -> None:
         super().__init__(f"{key}: {message}")
         self.key = key
+        self.message = message
 
 
 def _join(prefix: str, part: str | int) -> str:
@@ -136,3 +138,23 @@ def memory_refusal(count: float, bytes_each: float, what: str) -> str | None:
         return None
     return (f"about {count:.3g} {what} need about {need / 1e9:.3g} GB, more than the "
             f"{budget / 1e9:.3g} GB of this machine (${MEMORY_ENV} sets the limit)")
+
+
+def read_yaml_mapping(path: str | os.PathLike[str]) -> dict:
+    """The YAML mapping in the file ``path``; InputError naming the file when it is missing,
+    unreadable, not YAML (one line, with its line and column) or not a mapping."""
+    import yaml
+
+    target = Path(path)
+    if not target.is_file():
+        raise InputError(str(target), "config file does not exist")
+    try:
+        with open(target, encoding="utf-8") as fh:
+            doc = yaml.safe_load(fh)
+    except yaml.YAMLError as exc:
+        raise InputError(str(target), f"not valid YAML: {yaml_error_line(exc)}") from None
+    except (UnicodeDecodeError, OSError) as exc:
+        raise InputError(str(target), f"cannot read the config: {exc}") from None
+    if not isinstance(doc, dict):
+        raise InputError(str(target), "the config must be a mapping")
+    return doc
